@@ -1,0 +1,147 @@
+"""Robot specifications and the paper's state layout.
+
+A :class:`RobotSpec` is pure data: where the model comes from, which joints are
+actuated and in which order, the standing pose, the PD gains of the low-level
+controller and the paper's failure threshold. :mod:`tkoop.robots.loading` turns
+a spec into a compiled ``mujoco.MjModel``.
+
+The low-level controller is the paper's PD (Section 4.1), run by MuJoCo's
+position actuators at the physics rate (200 Hz):
+
+.. math::
+
+    \\tau = k_p \\circ (j^d - j) - k_d \\circ \\dot j, \\qquad
+    |\\tau| \\le \\tau_{max}
+
+with the joint target :math:`j^d = u_t` the action.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from tkoop.errors import TkoopConfigError
+
+RobotKind = Literal["quadruped", "humanoid"]
+Terrain = Literal["flat", "rough"]
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """The paper's system state :math:`x_t` (Section 4.1).
+
+    Quadrupeds: :math:`x = (j, \\dot j, p^z, \\dot p, r, \\dot r)`, humanoids drop the
+    orientation :math:`r`: :math:`x = (j, \\dot j, p^z, \\dot p, \\dot r)`.
+
+    - ``joint_pos`` j (J,) [rad], local joint coordinates
+    - ``joint_vel`` dj (J,) [rad/s]
+    - ``base_height`` p^z (1,) [m], world z of the root frame
+    - ``base_lin_vel`` dp (3,) [m/s], root linear velocity in the world frame
+    - ``base_quat`` r (4,) quaternion (w, x, y, z), world frame (quadrupeds only)
+    - ``base_ang_vel`` dr (3,) [rad/s], root angular velocity in the world frame
+
+    So 2 J + 11 dims for quadrupeds (35 for J = 12) and 2 J + 7 for humanoids
+    (45 for H1, J = 19; 53 for G1-23, J = 23).
+    """
+
+    num_joints: int
+    with_orientation: bool
+
+    @property
+    def fields(self) -> tuple[tuple[str, int], ...]:
+        """(name, size) of each block, in order."""
+        blocks = [
+            ("joint_pos", self.num_joints),
+            ("joint_vel", self.num_joints),
+            ("base_height", 1),
+            ("base_lin_vel", 3),
+        ]
+        if self.with_orientation:
+            blocks.append(("base_quat", 4))
+        blocks.append(("base_ang_vel", 3))
+        return tuple(blocks)
+
+    @property
+    def dim(self) -> int:
+        """n', the state dimension."""
+        return sum(size for _, size in self.fields)
+
+    def slices(self) -> dict[str, slice]:
+        """name -> slice into the state vector."""
+        out, start = {}, 0
+        for name, size in self.fields:
+            out[name] = slice(start, start + size)
+            start += size
+        return out
+
+    def to_dict(self) -> dict:
+        """A JSON-serialisable description (stored with datasets)."""
+        return {"num_joints": self.num_joints, "with_orientation": self.with_orientation,
+                "fields": [list(f) for f in self.fields], "dim": self.dim}
+
+
+@dataclass(frozen=True)
+class MenagerieSource:
+    """A model of MuJoCo Menagerie, resolved by the ``mujoco-menagerie`` package."""
+
+    robot: str  # menagerie name, e.g. "unitree_go2"
+    entry: str  # model file inside the robot folder, e.g. "go2.xml"
+
+
+@dataclass(frozen=True)
+class UrdfSource:
+    """A URDF file: a path, a ``file://``/``https://`` URL, or found via an env variable."""
+
+    env_var: str  # variable holding a folder with the URDF, or the URDF file/URL itself
+    filename: str  # file name inside that folder
+    default_hint: str  # where users get it (printed in the error when it is missing)
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Everything tkoop needs to know about one robot of the paper."""
+
+    name: str
+    display_name: str
+    kind: RobotKind
+    source: MenagerieSource | UrdfSource
+    base_body: str  # the floating root body
+    joints: tuple[str, ...]  # actuated joints, fixed order = action order = state order
+    default_pose: tuple[float, ...]  # standing joint targets q0 [rad]
+    kp: tuple[float, ...]  # [N m / rad]
+    kd: tuple[float, ...]  # [N m s / rad]
+    torque_limit: tuple[float, ...]  # [N m]
+    eps_fail: dict[str, float]  # terrain -> Table 4 threshold on E_JrPE [rad]
+    fall_height: float  # terminate when the root is lower than this [m]
+    gains_source: str  # citation of gains and pose
+    removed_joints: tuple[str, ...] = ()  # joints welded away (G1 29 -> 23 DoF)
+    notes: str = ""
+    horizon: int = 16  # H of the paper (Table 5): 24 for H1, 16 otherwise
+    # MjOption fields set on top of the model file's, e.g. {"impratio": 100.0}
+    physics_options: dict[str, float | int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(self.joints)
+        for label, values in (("default_pose", self.default_pose), ("kp", self.kp),
+                              ("kd", self.kd), ("torque_limit", self.torque_limit)):
+            if len(values) != n:
+                raise TkoopConfigError(
+                    f"robot {self.name!r}: {label} has {len(values)} entries but the spec "
+                    f"lists {n} joints; give one value per joint, in joint order")
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.joints)
+
+    @property
+    def state_layout(self) -> StateLayout:
+        return StateLayout(self.num_joints, with_orientation=self.kind == "quadruped")
+
+    def failure_threshold(self, terrain: str) -> float:
+        """eps_fail of Table 4 for this robot on ``terrain``."""
+        if terrain not in self.eps_fail:
+            raise TkoopConfigError(
+                f"the paper gives no eps_fail for {self.name!r} on {terrain!r} terrain "
+                f"(it has {sorted(self.eps_fail)}); pass eps_fail explicitly")
+        return self.eps_fail[terrain]
