@@ -23,9 +23,10 @@ Keys written at reset and at every step (batch ``[N]``):
 The solver warm start is not carried across control steps, so ``mj_state`` is
 the whole state: the same state and actions give the same trajectory.
 
-Reset onto a given state: pass ``"mj_state"`` (N, nstate), or ``"qpos"`` (N, nq)
-and ``"qvel"`` (N, nv), optionally ``"command"`` (N, 3 or 4), in the reset
-tensordict; only rows selected by ``"_reset"`` (all when absent) are used.
+Reset onto a given state: ``env.reset(td, set_state=True)`` with ``"mj_state"``
+(N, nstate), or ``"qpos"`` (N, nq) and ``"qvel"`` (N, nv), optionally
+``"command"`` (N, 3 or 4), in ``td``; only rows selected by ``"_reset"`` (all when
+absent) are used.
 
 A robot whose simulation diverges (non-finite state, or speeds above
 ``termination.max_joint_speed``) is put back on a fresh standing state, marked
@@ -57,6 +58,10 @@ _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 class LeggedEnv(EnvBase):
     """Batched MuJoCo legged robot, ``batch_size == [num_envs]``.
 
+    ``env.reset(td, set_state=True)`` honours ``"mj_state"`` / ``"qpos"`` + ``"qvel"``
+    and ``"command"`` in ``td``; without ``set_state`` (TorchRL's auto-reset) a fresh
+    standing state and a random command are drawn.
+
     Args:
         robot: a registered robot name (``go2``, ``a1``, ``anymal_d``, ``h1``, ``g1``)
             or a :class:`RobotSpec`.
@@ -76,6 +81,8 @@ class LeggedEnv(EnvBase):
         torch.Size([2, 35])
         >>> env.close()
     """
+
+    _supports_set_state = True
 
     def __init__(self, robot: str | RobotSpec = "go2", num_envs: int = 1, terrain: str = "flat",
                  *, device: str | torch.device = "cpu", seed: int = 0,
@@ -280,7 +287,9 @@ class LeggedEnv(EnvBase):
         half = self.robot.spawn_half_extent
         if half > 0:
             qpos[:, 0:2] = self._uniform((k, 2), half).numpy()
-        qpos[:, 3:7] = rotations.yaw_quat(self._uniform((k,), r.base_yaw_range)).numpy()
+        # yaw the settled (slightly pitched) standing orientation about world z
+        qpos[:, 3:7] = rotations.yaw_times(self._uniform((k,), r.base_yaw_range).numpy(),
+                                           qpos[:, 3:7])
         if r.joint_pos_noise > 0:
             qpos[:, self.robot.qpos_adr] += self._uniform((k, self.spec.num_joints),
                                                          r.joint_pos_noise).numpy()
@@ -290,12 +299,14 @@ class LeggedEnv(EnvBase):
                 (k, 3), r.base_lin_vel_noise).numpy()
         return states
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+    def _reset(self, tensordict: TensorDictBase | None = None, *, set_state: bool = False,
+               **kwargs) -> TensorDictBase:
         ids = self._reset_ids(tensordict)
-        given = self._given_states(tensordict, ids) if tensordict is not None else None
+        honour = set_state and tensordict is not None  # TorchRL's deterministic-reset switch
+        given = self._given_states(tensordict, ids) if honour else None
         self._phys[ids.cpu().numpy()] = given if given is not None else self._default_states(ids)
         self._sample_commands(ids)
-        if tensordict is not None and "command" in tensordict.keys():
+        if honour and "command" in tensordict.keys():
             self.set_command(tensordict.get("command")[ids], ids)
         self._step_count[ids] = 0
         joint_pos = self._phys[ids.cpu().numpy()][:, self._qpos][:, self.robot.qpos_adr]
@@ -328,8 +339,9 @@ class LeggedEnv(EnvBase):
         self._pool.rollout(self._models, self._datas, self._phys, control,
                            nstep=self.cfg.decimation, state=self._state_buf,
                            sensordata=self._sens_buf, skip_checks=True)
+        expected_time = self._phys[:, 0] + self.cfg.decimation * self.robot.model.opt.timestep
         self._phys[:] = self._state_buf[:, -1]
-        unstable = self._find_unstable()
+        unstable = self._find_unstable(expected_time)
         out = self._observe(self._sens_buf)
         c = self._cache
         joint_acc = (c["joint_vel"] - self._last_joint_vel) / self.control_dt
@@ -362,8 +374,11 @@ class LeggedEnv(EnvBase):
         out.set("done", (terminated | truncated).unsqueeze(-1))
         return out
 
-    def _find_unstable(self) -> np.ndarray:
+    def _find_unstable(self, expected_time: np.ndarray) -> np.ndarray:
+        """Diverged robots: non-finite state, huge speeds, or a clock that MuJoCo's own
+        bad-acceleration handler (mj_resetData on a huge qacc) has set back."""
         bad = ~np.isfinite(self._phys).all(-1)
+        bad |= np.abs(self._phys[:, 0] - expected_time) > 1e-6
         bad |= (np.abs(self._phys[:, self._qvel]) > self.cfg.termination.max_joint_speed).any(-1)
         return bad
 

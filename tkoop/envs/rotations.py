@@ -18,11 +18,11 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     ], -1).reshape(-1, 3, 3)
 
 
-def yaw_quat(angle: torch.Tensor) -> torch.Tensor:
-    """(...,) yaw angles [rad] -> (..., 4) quaternions of a rotation about world z."""
-    half = 0.5 * angle
-    zero = torch.zeros_like(angle)
-    return torch.stack([torch.cos(half), zero, zero, torch.sin(half)], dim=-1)
+def yaw_times(angle: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """q_z(angle) * q: (N,) yaw angles [rad] applied about world z to (N, 4) quaternions."""
+    c, s = np.cos(0.5 * angle), np.sin(0.5 * angle)
+    w, x, y, z = q.T
+    return np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], -1)
 
 
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:

@@ -54,11 +54,12 @@ def add_ground(spec: mujoco.MjSpec, terrain: str, seed: int = 0,
         return 0.0
     rough = rough or RoughTerrainConfig()
     heights = rough.heights(seed)
-    top = rough.height_max
+    low, span = heights.min(), heights.max() - heights.min()
     hfield = spec.add_hfield(name="terrain", nrow=heights.shape[0], ncol=heights.shape[1],
-                             size=[rough.half_extent, rough.half_extent, top, 0.1])
-    # MuJoCo scales normalised elevation in [0, 1] by size[2]; surface z = h.
-    hfield.userdata = (heights / top).ravel().tolist()
+                             size=[rough.half_extent, rough.half_extent, span, 0.1])
+    # MuJoCo rescales elevation data to [0, 1] and multiplies by size[2]; with the geom at
+    # z = min(h), the surface lies at z = h exactly.
+    hfield.userdata = ((heights - low) / span).ravel().tolist()
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
-                            friction=[1.0, 0.005, 0.0001])
+                            pos=[0.0, 0.0, low], friction=[1.0, 0.005, 0.0001])
     return rough.half_extent - 1.0

@@ -1,0 +1,28 @@
+"""The main-job demo and the benchmark script run end to end at tiny size."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import subprocess
+import sys
+
+from tkoop import demo
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_demo_holds_the_standing_pose() -> None:
+    result = demo.main(["--num-envs", "4", "--steps", "50"])
+    assert result["falls"] == 0
+    assert result["sim_seconds"] == 1.0
+    assert abs(result["base_height_end_m"] - result["base_height_start_m"]) < 0.02
+
+
+def test_env_throughput_benchmark_prints_json_last() -> None:
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "env_throughput.py"),
+                          "--num-envs", "8", "--steps", "5", "--repeats", "2"],
+                         check=True, capture_output=True, text=True).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["num_envs"] == 8
+    assert result["ratio"] == result["legged_env_steps_per_s"] / result["raw_rollout_steps_per_s"]
