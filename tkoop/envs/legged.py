@@ -405,6 +405,26 @@ class LeggedEnv(EnvBase):
             self._sample_commands(due)
 
     # ------------------------------------------------------------------ misc
+    def simulation_state(self) -> dict:
+        """Everything that evolves while the env runs (physics, commands, counters, RNG),
+        so that a checkpointed run resumes exactly; see :meth:`load_simulation_state`."""
+        return {"phys": self._phys.copy(), "command": self._command.clone(),
+                "steps_to_resample": self._steps_to_resample.clone(),
+                "step_count": self._step_count.clone(), "last_action": self._last_action.clone(),
+                "last_joint_vel": self._last_joint_vel.clone(), "rng": self._rng.get_state(),
+                "unstable_resets": self.unstable_resets}
+
+    def load_simulation_state(self, state: dict) -> None:
+        if state["phys"].shape != self._phys.shape:
+            raise TkoopDataError(f"simulation state of shape {state['phys'].shape} does not fit "
+                                 f"this env {self._phys.shape}: same robot and num_envs needed")
+        self._phys[:] = state["phys"]
+        for key in ("command", "steps_to_resample", "step_count", "last_action",
+                    "last_joint_vel"):
+            getattr(self, f"_{key}").copy_(state[key])
+        self._rng.set_state(state["rng"])
+        self.unstable_resets = state["unstable_resets"]
+
     def _set_seed(self, seed: int | None) -> None:
         self._rng = torch.Generator().manual_seed(0 if seed is None else int(seed))
 

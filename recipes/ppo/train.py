@@ -1,0 +1,193 @@
+"""PPO walking policy (the paper's initial data collector, Section 3.1), TorchRL all the way.
+
+    python recipes/ppo/train.py                          # Flat-Go2, config/flat-go2.yaml
+    python recipes/ppo/train.py collector.total_frames=2_000_000 logger.backend=wandb
+
+Every ``checkpoint.interval`` iterations the whole run (networks, optimiser, learning rate,
+observation statistics, collector counters, the env's physics and RNG, torch's RNG) is
+written atomically to ``<checkpoint.dir>/last.pt``; a killed run started again with the
+same command resumes exactly where the checkpoint left it. At the end ``policy.pt``,
+``learning_curve.png`` and ``history.csv`` are written next to it.
+"""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+import time
+
+import hydra
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from torchrl.collectors import Collector  # noqa: E402
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer  # noqa: E402
+from torchrl.data.replay_buffers import SamplerWithoutReplacement  # noqa: E402
+from torchrl.objectives import ClipPPOLoss  # noqa: E402
+from torchrl.objectives.value import GAE  # noqa: E402
+from torchrl.record.loggers import get_logger  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+from tkoop.policies import gaussian_kl, make_walking_actor_critic  # noqa: E402
+from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
+from tkoop.rl.ppo import adapt_learning_rate, make_env, nan_guard  # noqa: E402
+
+
+@hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(int(cfg.threads))
+    torch.manual_seed(int(cfg.env.seed))
+    run_dir = pathlib.Path(hydra.utils.to_absolute_path(cfg.checkpoint.dir))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = OmegaConf.to_container(cfg, resolve=True)
+
+    # ---- env, policy, collector --------------------------------------------------------
+    env = make_env(cfg.env)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    actor, critic, obs_norm = make_walking_actor_critic(
+        obs_dim, env.spec.default_pose, action_scale=cfg.policy.action_scale,
+        hidden=cfg.policy.hidden, init_std=cfg.policy.init_std)
+    frames_per_batch = env.num_envs * int(cfg.collector.steps_per_env)
+    collector = Collector(env, actor, frames_per_batch=frames_per_batch,
+                          total_frames=int(cfg.collector.total_frames),
+                          auto_register_policy_transforms=False)
+    # ---- PPO -----------------------------------------------------------------------------
+    advantage = GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic,
+                    average_gae=False)
+    loss_module = ClipPPOLoss(actor, critic, clip_epsilon=cfg.loss.clip_epsilon,
+                              entropy_coeff=cfg.loss.entropy_coeff,
+                              critic_coeff=cfg.loss.critic_coeff, loss_critic_type="l2",
+                              normalize_advantage=True)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
+    minibatch = frames_per_batch // int(cfg.loss.minibatches)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
+                                    sampler=SamplerWithoutReplacement(), batch_size=minibatch)
+    lr, iteration, history = float(cfg.optim.lr), 0, []
+
+    # ---- resume --------------------------------------------------------------------------
+    last = run_dir / "last.pt"
+    if cfg.checkpoint.resume and last.is_file():
+        ckpt = load_checkpoint(last)
+        loss_module.load_state_dict(ckpt["loss_module"])
+        obs_norm.load_state_dict(ckpt["obs_norm"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        collector.load_state_dict(ckpt["collector"])
+        env.load_simulation_state(ckpt["env"])
+        collector._carrier = ckpt["carrier"]  # the observation the next batch continues from
+        torch.set_rng_state(ckpt["torch_rng"])
+        lr, iteration, history = ckpt["lr"], ckpt["iteration"], ckpt["history"]
+        print(f"resumed {last} at iteration {iteration}")
+
+    logger = None
+    if cfg.logger.backend:
+        logger = get_logger(cfg.logger.backend, logger_name=str(run_dir / "logs"),
+                            experiment_name=cfg.logger.exp_name,
+                            wandb_kwargs={"project": cfg.logger.project,
+                                          "group": cfg.logger.group, "config": config,
+                                          "mode": "offline"})
+        logger.log_hparams(config)
+
+    total_iters = int(cfg.collector.total_frames) // frames_per_batch
+    progress = tqdm(total=total_iters, initial=iteration, desc="PPO", unit="it")
+    start = time.perf_counter()
+    for data in collector:
+        # ---- ALGO LOGIC: advantages under the statistics the batch was collected with ----
+        with torch.no_grad():
+            data = advantage(data)
+        buffer.extend(data.reshape(-1))
+        for _ in range(int(cfg.loss.epochs)):
+            for batch in buffer:
+                losses = loss_module(batch)
+                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                nan_guard({"total": total.detach()}, iteration)
+                optimizer.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.loss.max_grad_norm)
+                optimizer.step()
+                with torch.no_grad():  # adaptive lr on the analytic Gaussian KL
+                    new = actor.get_dist(batch.select("observation"))
+                    kl = float(gaussian_kl(batch["loc"], batch["scale"], new.base_dist.loc,
+                                           new.base_dist.scale))
+                lr = adapt_learning_rate(lr, kl, cfg.optim.desired_kl, cfg.optim.lr_min,
+                                         cfg.optim.lr_max)
+                for group in optimizer.param_groups:
+                    group["lr"] = lr
+        obs_norm.update(data["observation"])  # statistics move only between updates
+        collector.update_policy_weights_()
+        iteration += 1
+        # ---- logging ----------------------------------------------------------------------
+        terms = data["next", "reward_terms"]
+        row = {"iteration": iteration, "frames": iteration * frames_per_batch,
+               "reward_per_step": float(data["next", "reward"].mean()),
+               "fall_rate": float(data["next", "terminated"].float().mean()),
+               "loss_objective": float(losses["loss_objective"]),
+               "loss_critic": float(losses["loss_critic"]), "kl": kl, "lr": lr,
+               "action_std": float(batch["scale"].mean()),
+               **{f"reward/{k}": float(terms[k].mean()) for k in terms.keys()}}
+        history.append(row)
+        if logger is not None:
+            logger.log_metrics(row, step=row["frames"])
+        progress.update(1)
+        progress.set_postfix(reward=f"{row['reward_per_step']:.4f}",
+                             track=f"{row['reward/track_lin_vel_xy_exp']:.2f}",
+                             falls=f"{row['fall_rate']:.4f}")
+        if iteration % int(cfg.checkpoint.interval) == 0 or iteration >= total_iters:
+            save_checkpoint(last, {
+                "loss_module": loss_module.state_dict(), "obs_norm": obs_norm.state_dict(),
+                "optimizer": optimizer.state_dict(), "collector": collector.state_dict(),
+                "env": env.simulation_state(), "carrier": collector._carrier.clone(),
+                "torch_rng": torch.get_rng_state(), "lr": lr, "iteration": iteration,
+                "history": history, "config": config})
+            save_policy(run_dir / "policy.pt", actor, obs_dim, env.spec.default_pose, config,
+                        iteration, frames_per_batch)
+            write_history(history, run_dir)
+    progress.close()
+    collector.shutdown()
+    wall = time.perf_counter() - start
+    save_policy(run_dir / "policy.pt", actor, obs_dim, env.spec.default_pose, config, iteration,
+                frames_per_batch)
+    write_history(history, run_dir)
+    print(f"done: {iteration} iterations, {iteration * frames_per_batch} frames, "
+          f"{wall / 60:.1f} min this session; policy at {run_dir / 'policy.pt'}")
+
+
+def save_policy(path: pathlib.Path, actor: torch.nn.Module, obs_dim: int, default_pose: tuple,
+                config: dict, iteration: int, frames_per_batch: int) -> None:
+    """The deployable policy: actor weights (with its observation statistics) and config."""
+    save_checkpoint(path, {"actor": actor.state_dict(), "obs_dim": obs_dim,
+                           "default_pose": default_pose, "config": config,
+                           "iterations": iteration, "frames": iteration * frames_per_batch})
+
+
+def write_history(history: list[dict], run_dir: pathlib.Path) -> None:
+    """history.csv and learning_curve.png (reward per step and velocity tracking)."""
+    if not history:
+        return
+    with open(run_dir / "history.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(history[0]))
+        writer.writeheader()
+        writer.writerows(history)
+    frames = [r["frames"] / 1e6 for r in history]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
+    axes[0].plot(frames, [r["reward_per_step"] for r in history])
+    axes[0].set_ylabel("reward per step")
+    axes[1].plot(frames, [r["reward/track_lin_vel_xy_exp"] for r in history], label="lin vel")
+    axes[1].plot(frames, [r["reward/track_ang_vel_z_exp"] for r in history], label="yaw rate")
+    axes[1].set_ylabel("tracking term exp(-err^2/0.25)")
+    axes[1].legend()
+    axes[2].semilogy(frames, [max(r["fall_rate"], 1e-6) for r in history])
+    axes[2].set_ylabel("falls per robot-step")
+    for ax in axes:
+        ax.set_xlabel("environment steps [M]")
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"PPO {run_dir.name}")
+    fig.tight_layout()
+    fig.savefig(run_dir / "learning_curve.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,10 @@
+"""Policies: the PPO walking policy that collects the paper's data."""
+
+from tkoop.policies.walking import (
+    JointTargetGaussian,
+    RunningNorm,
+    gaussian_kl,
+    make_walking_actor_critic,
+)
+
+__all__ = ["JointTargetGaussian", "RunningNorm", "gaussian_kl", "make_walking_actor_critic"]

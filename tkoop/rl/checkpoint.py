@@ -1,0 +1,50 @@
+"""Atomic checkpoints: write to a temporary file in the same folder, fsync, then rename.
+
+A run killed at any moment leaves either the previous checkpoint or the new one, never a
+half-written file; a truncated or foreign file is refused with :class:`TkoopDataError`.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import tempfile
+from typing import Any
+
+import torch
+
+from tkoop.errors import TkoopDataError
+
+_FORMAT = "tkoop-checkpoint-v1"
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> pathlib.Path:
+    """Writes ``payload`` (anything ``torch.save`` takes) to ``path`` atomically."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            torch.save({"format": _FORMAT, "payload": payload}, handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        pathlib.Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
+    """Reads a checkpoint written by :func:`save_checkpoint`."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise TkoopDataError(f"checkpoint {path} does not exist")
+    try:
+        blob = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # truncated zip, pickle garbage, ...
+        raise TkoopDataError(f"checkpoint {path} is corrupt or truncated ({exc}); delete it "
+                             f"to start over, or restore it from a copy") from exc
+    if not isinstance(blob, dict) or blob.get("format") != _FORMAT:
+        raise TkoopDataError(f"{path} is not a tkoop checkpoint")
+    return blob["payload"]

@@ -1,0 +1,97 @@
+"""Pieces of the PPO walking recipe that other code reuses: building the env from a
+recipe config, the adaptive learning rate, loading a trained policy, and evaluating it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ProbabilisticActor
+
+from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig
+from tkoop.errors import TkoopDataError
+from tkoop.policies import make_walking_actor_critic
+from tkoop.rl.checkpoint import load_checkpoint
+
+
+def make_env(env_cfg: Mapping[str, Any], *, num_envs: int | None = None, seed: int | None = None,
+             resample_interval_s: float | None | str = "config") -> LeggedEnv:
+    """A :class:`LeggedEnv` from the ``env`` block of a recipe config."""
+    command = dict(env_cfg.get("command", {}))
+    for key in ("lin_vel_x", "lin_vel_y", "heading", "ang_vel_z"):
+        if key in command:
+            command[key] = tuple(command[key])
+    if resample_interval_s != "config":
+        command["resample_interval_s"] = resample_interval_s
+    cfg = LeggedEnvConfig(max_episode_steps=int(env_cfg.get("max_episode_steps", 1000)),
+                          commands=CommandConfig(**command))
+    return LeggedEnv(env_cfg["robot"], num_envs=num_envs or int(env_cfg["num_envs"]),
+                     terrain=env_cfg.get("terrain", "flat"),
+                     seed=int(env_cfg.get("seed", 0) if seed is None else seed), config=cfg)
+
+
+def adapt_learning_rate(lr: float, kl: float, desired_kl: float, lr_min: float,
+                        lr_max: float) -> float:
+    """rsl_rl's schedule: /1.5 when KL > 2 desired, x1.5 when KL < desired / 2."""
+    if kl > 2.0 * desired_kl:
+        lr /= 1.5
+    elif 0.0 < kl < 0.5 * desired_kl:
+        lr *= 1.5
+    return min(max(lr, lr_min), lr_max)
+
+
+def load_walking_policy(path: str, device: str | torch.device = "cpu"
+                        ) -> tuple[ProbabilisticActor, dict]:
+    """The actor of a PPO checkpoint (``policy.pt`` or a training checkpoint) and its config."""
+    blob = load_checkpoint(path, map_location=device)
+    if "actor" not in blob or "config" not in blob:
+        raise TkoopDataError(f"{path} holds no walking policy (keys {sorted(blob)})")
+    cfg = blob["config"]
+    actor, _, _ = make_walking_actor_critic(
+        blob["obs_dim"], blob["default_pose"], action_scale=cfg["policy"]["action_scale"],
+        hidden=cfg["policy"]["hidden"], init_std=cfg["policy"]["init_std"], device=device)
+    actor.load_state_dict(blob["actor"])
+    return actor.eval(), blob
+
+
+@torch.no_grad()
+def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500,
+                     seed: int = 12345) -> dict[str, float]:
+    """Deterministic rollout from fresh random commands held for ``steps`` control steps.
+
+    Returns the survival rate (share of robots that never fall) and, over the robot-steps
+    before any fall, the mean absolute errors between commanded and measured base-frame
+    x- and y-velocity [m/s] and yaw rate [rad/s].
+    """
+    env.set_seed(seed)
+    td = env.reset()
+    alive = torch.ones(env.num_envs, dtype=torch.bool)
+    err = {"vx": 0.0, "vy": 0.0, "yaw": 0.0}
+    count = 0
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(steps):
+            td = env.step(actor(td))["next"]
+            alive &= ~td["terminated"].squeeze(-1)
+            obs, cmd = td["observation"], td["command"]
+            n = int(alive.sum())
+            err["vx"] += float((cmd[alive, 0] - obs[alive, 0]).abs().sum())
+            err["vy"] += float((cmd[alive, 1] - obs[alive, 1]).abs().sum())
+            err["yaw"] += float((cmd[alive, 2] - obs[alive, 5]).abs().sum())
+            count += n
+            td = TensorDict(observation=td["observation"], batch_size=td.batch_size)
+    count = max(count, 1)
+    return {"survival_rate": float(alive.float().mean()), "vx_mae": err["vx"] / count,
+            "vy_mae": err["vy"] / count, "yaw_rate_mae": err["yaw"] / count,
+            "robots": env.num_envs, "steps": steps}
+
+
+def nan_guard(values: Mapping[str, torch.Tensor], iteration: int) -> None:
+    """Raises when a loss term is not finite: a diverging run stops before wasting hours."""
+    bad = [k for k, v in values.items() if not math.isfinite(float(v))]
+    if bad:
+        raise TkoopDataError(f"PPO diverged at iteration {iteration}: {bad} not finite; lower "
+                             f"optim.lr or resume from the last checkpoint")
