@@ -63,8 +63,6 @@ def main(cfg: DictConfig) -> None:
                               normalize_advantage=True)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
     minibatch = frames_per_batch // int(cfg.loss.minibatches)
-    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
-                                    sampler=SamplerWithoutReplacement(), batch_size=minibatch)
     lr, iteration, history = float(cfg.optim.lr), 0, []
 
     # ---- resume --------------------------------------------------------------------------
@@ -97,6 +95,10 @@ def main(cfg: DictConfig) -> None:
         # ---- ALGO LOGIC: advantages under the statistics the batch was collected with ----
         with torch.no_grad():
             data = advantage(data)
+        # a fresh buffer per batch: no sampler state crosses iterations (exact resume)
+        buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(frames_per_batch),
+                                        sampler=SamplerWithoutReplacement(),
+                                        batch_size=minibatch)
         buffer.extend(data.reshape(-1))
         for _ in range(int(cfg.loss.epochs)):
             for batch in buffer:

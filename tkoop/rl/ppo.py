@@ -29,6 +29,10 @@ def make_env(env_cfg: Mapping[str, Any], *, num_envs: int | None = None, seed: i
         command["resample_interval_s"] = resample_interval_s
     cfg = LeggedEnvConfig(max_episode_steps=int(env_cfg.get("max_episode_steps", 1000)),
                           commands=CommandConfig(**command))
+    reward = env_cfg.get("reward", {})
+    if "weights" in reward:
+        cfg.reward.weights = {k: float(v) for k, v in dict(reward["weights"]).items()}
+    cfg.reward.clip_nonnegative = bool(reward.get("clip_nonnegative", True))
     return LeggedEnv(env_cfg["robot"], num_envs=num_envs or int(env_cfg["num_envs"]),
                      terrain=env_cfg.get("terrain", "flat"),
                      seed=int(env_cfg.get("seed", 0) if seed is None else seed), config=cfg)

@@ -15,6 +15,18 @@ env:
     heading_command: true
     standing_fraction: 0.05
     resample_interval_s: 10.0
+  reward:                      # r = max(0, dt * sum_i w_i term_i); terms: tkoop.envs.rewards
+    weights:                   # IsaacLab flat Go2 + the design prototype's pose term
+      track_lin_vel_xy_exp: 1.0
+      track_ang_vel_z_exp: 0.5
+      lin_vel_z_l2: -2.0
+      ang_vel_xy_l2: -0.05
+      flat_orientation_l2: -2.5
+      dof_torques_l2: -2.0e-4
+      dof_acc_l2: -2.5e-7
+      action_rate_l2: -0.16    # on joint targets: IsaacLab's -0.01 on actions / 0.25^2
+      pose_deviation_l2: -0.1
+    clip_nonnegative: true     # legged_gym's only_positive_rewards
 collector:
   steps_per_env: 24
   total_frames: 12_000_000

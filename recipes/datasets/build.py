@@ -1,0 +1,73 @@
+"""Builds D(0) and the reference repository R (with R-hat) for a suite from a policy.
+
+    python recipes/datasets/build.py                                  # Flat-Go2, CPU scale
+    python recipes/datasets/build.py --config-name flat-go2-paper     # the paper's counts
+    python recipes/datasets/build.py initial.num_trajectories=512 out_dir=/tmp/d
+
+Writes ``<out_dir>/initial`` and ``<out_dir>/references`` (see tkoop.data.dataset) and
+prints their sizes as JSON last. An existing dataset is kept (delete it to rebuild).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from tkoop.data import DatasetMeta, TrajectoryDataset, file_sha256
+from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
+from tkoop.rl.ppo import load_walking_policy, make_env
+
+
+def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
+          policy_sha: str, out: pathlib.Path) -> TrajectoryDataset:
+    part = cfg[kind]
+    path = out / kind
+    if (path / "metadata.json").exists():
+        print(f"{path} exists: kept")
+        return TrajectoryDataset.load(path)
+    env_cfg = dict(policy_cfg["env"], num_envs=part.num_envs,
+                   max_episode_steps=part.length + 10)
+    seed = int(cfg.seed) + (0 if kind == "initial" else 1000)
+    env = make_env(env_cfg, seed=seed, resample_interval_s=None)
+    run = collect_walking_trajectories(env, actor, part.num_trajectories, part.length,
+                                       exploration=part.exploration)
+    extra = {}
+    if kind == "references":
+        run.set("state_noisy", add_reference_noise(run["state"], part.noise, part.noise_seed))
+        extra = {"noise": part.noise, "noise_seed": part.noise_seed}
+    meta = DatasetMeta(kind=kind, robot=env.spec.name, terrain=env.terrain,
+                       state_layout=env.layout.to_dict(), action_dim=env.spec.num_joints,
+                       scale=cfg.scale, seed=seed, policy_sha256=policy_sha,
+                       extra={**extra, "length": part.length, "exploration": part.exploration,
+                              "policy": str(cfg.policy)})
+    capacity = run.numel() * int(part.get("capacity_factor", 1))
+    dataset = TrajectoryDataset.create(path, meta, run[0, 0], capacity=capacity)
+    dataset.extend(run)
+    dataset.update_statistics()
+    env.close()
+    return dataset
+
+
+@hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(2)
+    torch.manual_seed(int(cfg.seed))
+    policy_path = pathlib.Path(hydra.utils.to_absolute_path(cfg.policy))
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    actor, blob = load_walking_policy(str(policy_path))
+    sha = file_sha256(policy_path)
+    result = {"config": OmegaConf.to_container(cfg, resolve=True)}
+    for kind in ("initial", "references"):
+        start = time.perf_counter()
+        dataset = build(cfg, kind, actor, blob["config"], sha, out)
+        result[kind] = {**dataset.describe(), "seconds": round(time.perf_counter() - start, 1)}
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,45 @@
+"""Evaluates a walking policy: deterministic actions, fresh random commands held for the run.
+
+    python recipes/ppo/evaluate.py                       # the committed Flat-Go2 policy
+    python recipes/ppo/evaluate.py --checkpoint runs/ppo/flat-go2/policy.pt --num-envs 256
+
+Prints one JSON line last: survival_rate (robots that never fall), vx_mae, vy_mae
+[m/s] and yaw_rate_mae [rad/s] between command and measured base-frame velocity.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import torch
+
+from tkoop.rl.ppo import evaluate_walking, load_walking_policy, make_env
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+DEFAULT = ROOT / "checkpoints" / "ppo" / "flat-go2" / "policy.pt"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", default=str(DEFAULT))
+    parser.add_argument("--num-envs", type=int, default=256)
+    parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=12345, help="commands and start states")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(2)
+    actor, blob = load_walking_policy(args.checkpoint)
+    env_cfg = dict(blob["config"]["env"])
+    env_cfg["max_episode_steps"] = args.steps + 1  # no time-out inside the evaluation
+    env = make_env(env_cfg, num_envs=args.num_envs, seed=args.seed, resample_interval_s=None)
+    result = evaluate_walking(actor, env, steps=args.steps, seed=args.seed)
+    env.close()
+    result.update(checkpoint=args.checkpoint, frames=blob.get("frames"), robot=env_cfg["robot"],
+                  terrain=env_cfg.get("terrain", "flat"))
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()

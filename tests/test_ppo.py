@@ -1,0 +1,105 @@
+"""The PPO recipe at tiny scale: it learns, it resumes exactly after SIGKILL, and its parts."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from tkoop.policies import RunningNorm, gaussian_kl
+from tkoop.rl import load_checkpoint
+from tkoop.rl.ppo import adapt_learning_rate, evaluate_walking, load_walking_policy, make_env
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TRAIN = ROOT / "recipes" / "ppo" / "train.py"
+# every reward term off but the posture one: a return that tiny runs can improve (the
+# velocity-tracking return of the full task plateaus for millions of steps first)
+POSTURE_ONLY = [f"env.reward.weights.{k}=0" for k in (
+    "track_lin_vel_xy_exp", "track_ang_vel_z_exp", "lin_vel_z_l2", "ang_vel_xy_l2",
+    "flat_orientation_l2", "dof_torques_l2", "dof_acc_l2", "action_rate_l2")] + [
+    "env.reward.weights.pose_deviation_l2=-1.0", "env.reward.clip_nonnegative=false"]
+
+
+def _command(run_dir: pathlib.Path, num_envs: int, iterations: int, *extra: str) -> list[str]:
+    return [sys.executable, str(TRAIN), f"env.num_envs={num_envs}",
+            f"collector.total_frames={num_envs * 24 * iterations}",
+            f"checkpoint.dir={run_dir}", "logger.backend=", "threads=1",
+            f"hydra.run.dir={run_dir}/hydra", *extra]
+
+
+def _history(run_dir: pathlib.Path) -> list[dict]:
+    with open(run_dir / "history.csv") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_tiny_run_improves_the_return(tmp_path: pathlib.Path) -> None:
+    run_dir = tmp_path / "ppo"
+    subprocess.run(_command(run_dir, 32, 10, "loss.entropy_coeff=0", "checkpoint.interval=5",
+                            *POSTURE_ONLY), check=True, capture_output=True)
+    rewards = [float(r["reward_per_step"]) for r in _history(run_dir)]
+    assert len(rewards) == 10
+    first, last = rewards[0], sum(rewards[-3:]) / 3
+    assert last > first + 0.1 * abs(first), rewards  # posture penalty down by > 10 %
+    for name in ("policy.pt", "last.pt", "learning_curve.png", "history.csv"):
+        assert (run_dir / name).is_file()
+    actor, blob = load_walking_policy(str(run_dir / "policy.pt"))
+    assert blob["iterations"] == 10
+    env = make_env(blob["config"]["env"], num_envs=4, resample_interval_s=None)
+    result = evaluate_walking(actor, env, steps=20)
+    env.close()
+    assert result["robots"] == 4 and 0.0 <= result["survival_rate"] <= 1.0
+    assert math.isfinite(result["vx_mae"])
+
+
+def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Path) -> None:
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    args = ("checkpoint.interval=2",)
+    subprocess.run(_command(straight, 16, 6, *args), check=True, capture_output=True)
+    process = subprocess.Popen(_command(killed, 16, 6, *args), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline:  # kill it once the iteration-2 checkpoint exists
+        if (killed / "last.pt").is_file() and load_checkpoint(killed / "last.pt")["iteration"] >= 2:
+            break
+        time.sleep(0.2)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    assert load_checkpoint(killed / "last.pt")["iteration"] < 6  # it really stopped early
+    subprocess.run(_command(killed, 16, 6, *args), check=True, capture_output=True)
+    a = load_checkpoint(straight / "policy.pt")["actor"]
+    b = load_checkpoint(killed / "policy.pt")["actor"]
+    for key in a.keys():
+        assert torch.equal(a[key], b[key]), key
+    assert _history(straight) == _history(killed)
+
+
+def test_running_norm_matches_the_batch_statistics() -> None:
+    norm = RunningNorm(3)
+    data = torch.randn(1000, 3) * torch.tensor([1.0, 10.0, 0.1]) + torch.tensor([5.0, -2, 0])
+    for chunk in data.split(137):
+        norm.update(chunk)
+    torch.testing.assert_close(norm.mean, data.mean(0), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(norm.var, data.var(0, unbiased=False), rtol=1e-4, atol=1e-6)
+    assert norm(torch.full((1, 3), 1e6)).max() == 5.0  # clipped
+
+
+def test_gaussian_kl_against_torch_distributions() -> None:
+    loc0, loc1 = torch.randn(64, 12), torch.randn(64, 12)
+    s0, s1 = torch.rand(64, 12) + 0.1, torch.rand(64, 12) + 0.1
+    expected = torch.distributions.kl_divergence(torch.distributions.Normal(loc0, s0),
+                                                 torch.distributions.Normal(loc1, s1))
+    torch.testing.assert_close(gaussian_kl(loc0, s0, loc1, s1), expected.sum(-1).mean())
+
+
+@pytest.mark.parametrize("kl,expected", [(0.05, 1e-3 / 1.5), (0.001, 1.5e-3), (0.01, 1e-3)])
+def test_adaptive_learning_rate(kl: float, expected: float) -> None:
+    assert adapt_learning_rate(1e-3, kl, 0.01, 1e-5, 1e-2) == pytest.approx(expected)
+    assert adapt_learning_rate(1e-2, 0.0001, 0.01, 1e-5, 1e-2) == 1e-2  # capped
