@@ -244,18 +244,31 @@ class TrajectoryDataset:
         return [rows[traj == i] for i in wanted.tolist()]
 
     def replay_buffer(self, slice_len: int, batch_size: int,
-                      generator: torch.Generator | None = None) -> TensorDictReplayBuffer:
+                      generator: torch.Generator | None = None,
+                      traj_ids: torch.Tensor | None = None) -> TensorDictReplayBuffer:
         """Random replay over slices of ``slice_len`` consecutive steps of one trajectory:
         samples are ``[batch_size, slice_len]``; trajectories shorter than a slice are skipped
-        and no slice spans two trajectories (``SliceSampler`` over ``"traj_id"``)."""
-        if len(self) == 0:
-            raise TkoopDataError(f"dataset {self.path} is empty")
+        and no slice spans two trajectories (``SliceSampler`` over ``"traj_id"``).
+
+        ``traj_ids`` restricts the replay to those trajectories (a copy of their rows, e.g.
+        the training split); by default the buffer reads the memory map itself."""
+        rows = self.rows
+        if traj_ids is not None:
+            rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
+        if rows.shape[0] == 0:
+            raise TkoopDataError(f"no rows to replay in {self.path}")
         sampler = SliceSampler(slice_len=slice_len, traj_key="traj_id", strict_length=True,
-                               output_layout="batch_time")
-        buffer = TensorDictReplayBuffer(storage=TensorStorage(self.rows, max_size=len(self)),
-                                        sampler=sampler, batch_size=batch_size * slice_len,
-                                        generator=generator)
-        return buffer
+                               output_layout="batch_time", cache_values=True)
+        return TensorDictReplayBuffer(storage=TensorStorage(rows, max_size=rows.shape[0]),
+                                      sampler=sampler, batch_size=batch_size * slice_len,
+                                      generator=generator)
+
+    def split_ids(self, held_out: float, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+        """(train ids, held-out ids): a seeded random split of the trajectory ids."""
+        ids = torch.unique(self.rows.get("traj_id"))
+        order = ids[torch.randperm(len(ids), generator=torch.Generator().manual_seed(seed))]
+        cut = max(1, int(round(held_out * len(ids))))
+        return order[cut:].sort().values, order[:cut].sort().values
 
     def describe(self) -> dict[str, Any]:
         return {"path": str(self.path), "kind": self.meta.kind, "robot": self.meta.robot,
