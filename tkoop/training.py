@@ -106,7 +106,7 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
         for _ in range(per_epoch):
             out = loss_module(buffer.sample())
             total = _loss_total(out)
-            value = float(total)
+            value = float(total.detach())
             if not math.isfinite(value):
                 raise TrainingCollapsed(f"loss {value} at epoch {epoch + 1}")
             if reference is not None and value > cfg.explode_factor * reference:

@@ -221,9 +221,26 @@ class LocalKoopmanModel(KoopmanModel):
              ) -> torch.Tensor:
         if x0_bar is None:
             raise TkoopDataError("LocalKoopmanModel.step needs x0_bar to pick the operator")
-        k = self.cluster(x0_bar)
-        return (torch.einsum("bij,bj->bi", self.A_k[k], z)
-                + torch.einsum("bij,bj->bi", self.B_k[k], u))
+        return self._step_clusters(z, u, self.cluster(x0_bar))
+
+    def _step_clusters(self, z: torch.Tensor, u: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+        """z+ = A_k z + B_k u, one matrix product per cluster present in the batch."""
+        out = torch.empty_like(z)
+        for c in torch.unique(k).tolist():
+            rows = k == c
+            out[rows] = z[rows] @ self.A_k[c].T + u[rows] @ self.B_k[c].T
+        return out
+
+    def rollout(self, z0: torch.Tensor, actions: torch.Tensor,
+                x0_bar: torch.Tensor | None = None) -> torch.Tensor:
+        if x0_bar is None:
+            raise TkoopDataError("LocalKoopmanModel.rollout needs x0_bar to pick the operator")
+        k = self.cluster(x0_bar)  # the operator of x_t's cluster for the whole horizon
+        z, out = z0, []
+        for h in range(actions.shape[1]):
+            z = self._step_clusters(z, actions[:, h], k)
+            out.append(z)
+        return torch.stack(out, 1)
 
     def operators(self, x_bar: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(A_k, B_k) of each state's cluster: (B, n, n), (B, n, m); all K without x_bar."""

@@ -1,0 +1,128 @@
+"""Trains each method's world model on D(0) and reports E_pre(k) (Section 4.2, Figure 2).
+
+    python recipes/koopman/train.py                       # Flat-Go2, CPU scale
+    python recipes/koopman/train.py methods=[incremental] train.epochs=5
+
+Writes to ``out_dir``: ``models/<method>.pt``, ``kstep.md``, ``kstep.csv``, ``kstep.png``
+and ``metrics.json``. A method whose model file exists is not trained again (delete the
+file to retrain), so an interrupted run picks up at the method it was training.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import time
+
+import hydra
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig, OmegaConf  # noqa: E402
+from torchrl.record.loggers import get_logger  # noqa: E402
+
+from tkoop.data import TrajectoryDataset  # noqa: E402
+from tkoop.methods import (  # noqa: E402
+    MethodConfig,
+    build_loss,
+    build_model,
+    dataset_statistics,
+    load_model,
+    model_payload,
+)
+from tkoop.metrics import kstep_prediction_error  # noqa: E402
+from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
+from tkoop.training import TrainConfig, train_world_model  # noqa: E402
+
+NAMES = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC",
+         "dkuc": "DKUC", "nndm": "NNDM"}
+
+
+@hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(int(cfg.threads))
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    (out / "models").mkdir(parents=True, exist_ok=True)
+    dataset = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.dataset))
+    train_ids, held_ids = dataset.split_ids(cfg.held_out, seed=int(cfg.train.seed))
+    stats = dataset_statistics(dataset, train_ids)  # normalisation from the training split
+    held_out = dataset.trajectories(held_ids)
+    state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
+    method_cfg = MethodConfig(**cfg.model)
+    logger = None
+    if cfg.logger.backend:
+        logger = get_logger(cfg.logger.backend, logger_name=str(out / "logs"),
+                            experiment_name=f"koopman-{cfg.suite}-{cfg.scale}",
+                            wandb_kwargs={"project": cfg.logger.project, "group": cfg.suite,
+                                          "mode": "offline",
+                                          "config": OmegaConf.to_container(cfg, resolve=True)})
+    results = {}
+    for method in cfg.methods:
+        path = out / "models" / f"{method}.pt"
+        start = time.perf_counter()
+        if path.is_file():
+            payload = load_checkpoint(path)
+            model, summary = load_model(payload), payload["summary"]
+            print(f"{method}: loaded {path}")
+        else:
+            train_cfg = TrainConfig(**cfg.train)
+            result = train_world_model(
+                lambda m=method: build_model(m, state_dim, action_dim, method_cfg, stats,
+                                             seed=int(cfg.train.seed)),
+                lambda model, m=method: build_loss(m, model, method_cfg), dataset,
+                int(cfg.horizon), train_cfg, traj_ids=train_ids, logger=logger,
+                log_prefix=method)
+            model = result.model
+            summary = {"epochs": result.epochs, "collapses": result.collapses,
+                       "train_seconds": result.seconds, "final_loss": result.history[-1]["loss"],
+                       "history": result.history}
+        model.eval()
+        epre = kstep_prediction_error(model, held_out, ks=tuple(cfg.ks))
+        summary["E_pre"] = {str(k): v for k, v in epre.items()}
+        if not path.is_file():
+            save_checkpoint(path, model_payload(method, model, summary=summary,
+                                                dataset=str(dataset.path)))
+        results[method] = summary
+        print(f"{method}: E_pre {json.dumps(summary['E_pre'])} "
+              f"({time.perf_counter() - start:.0f} s)")
+    write_tables(results, list(cfg.ks), out, f"{cfg.suite} ({cfg.scale} scale)")
+    meta = {"suite": cfg.suite, "scale": cfg.scale, "dataset": dataset.describe(),
+            "held_out_trajectories": len(held_ids),
+            "methods": {m: {k: v for k, v in s.items() if k != "history"}
+                        for m, s in results.items()}}
+    (out / "metrics.json").write_text(json.dumps(meta, indent=1))
+    print(json.dumps({"out_dir": str(out), **{m: s["E_pre"] for m, s in results.items()}}))
+
+
+def write_tables(results: dict, ks: list[int], out: pathlib.Path, title: str) -> None:
+    """kstep.md / kstep.csv (one row per method) and kstep.png (E_pre against k)."""
+    header = ["method"] + [f"E_pre({k})" for k in ks]
+    rows = [[NAMES.get(m, m)] + [s["E_pre"][str(k)] for k in ks] for m, s in results.items()]
+    with open(out / "kstep.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+    lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
+    lines += [f"| {r[0]} | " + " | ".join(f"{v:.4f}" for v in r[1:]) + " |" for r in rows]
+    (out / "kstep.md").write_text(f"k-step prediction error, held-out D(0), {title}\n\n"
+                                  + "\n".join(lines) + "\n")
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for method, summary in results.items():
+        ax.plot(ks, [summary["E_pre"][str(k)] for k in ks], marker="o",
+                label=NAMES.get(method, method))
+    ax.set_xlabel("prediction horizon k [steps of 20 ms]")
+    ax.set_ylabel("E_pre(k) (normalised state)")
+    ax.set_yscale("log")
+    ax.set_title(f"k-step prediction error, {title}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "kstep.png", dpi=130)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""Smoke runs of the recipes chained at tiny scale: PPO -> datasets -> world models."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from tkoop.data import TrajectoryDataset
+from tkoop.methods import load_model
+from tkoop.rl import load_checkpoint
+from tkoop.robots import get_robot_spec
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _run(script: str, *overrides: str) -> str:
+    out = subprocess.run([sys.executable, str(ROOT / "recipes" / script), *overrides],
+                         check=True, capture_output=True, text=True)
+    return out.stdout
+
+
+@pytest.fixture(scope="module")
+def pipeline(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    root = tmp_path_factory.mktemp("pipeline")
+    _run("ppo/train.py", "env.num_envs=16", "collector.total_frames=768",
+         f"checkpoint.dir={root}/ppo", "logger.backend=", "threads=1",
+         f"hydra.run.dir={root}/ppo/hydra")
+    _run("datasets/build.py", f"policy={root}/ppo/policy.pt", f"out_dir={root}/data",
+         "initial.num_trajectories=24", "initial.num_envs=24", "initial.length=30",
+         "references.num_trajectories=4", "references.num_envs=4", "references.length=40",
+         f"hydra.run.dir={root}/data/hydra")
+    return root
+
+
+def test_datasets_recipe_builds_d0_and_r(pipeline: pathlib.Path) -> None:
+    layout = get_robot_spec("go2").state_layout.to_dict()
+    initial = TrajectoryDataset.load(pipeline / "data" / "initial", robot="go2",
+                                     state_layout=layout)
+    refs = TrajectoryDataset.load(pipeline / "data" / "references", robot="go2")
+    assert initial.num_trajectories == 24 and len(initial) == 24 * 31
+    assert initial.meta.capacity == 4 * 24 * 31  # room for D_incre
+    assert refs.num_trajectories == 4 and len(refs) == 4 * 41
+    noise = refs.rows["state_noisy"] - refs.rows["state"]
+    assert noise.abs().max() <= 0.05 + 1e-6 and refs.meta.extra["noise_seed"] == 7
+    assert initial.meta.policy_sha256 and len(initial.meta.state_mean) == 35
+
+
+def test_koopman_recipe_trains_every_method(pipeline: pathlib.Path) -> None:
+    out = pipeline / "koopman"
+    stdout = _run("koopman/train.py", f"dataset={pipeline}/data/initial", f"out_dir={out}",
+                  "train.epochs=2", "model.latent_dim=48", "model.hidden=32",
+                  "model.nndm_hidden=32", "held_out=0.25", "logger.backend=",
+                  f"hydra.run.dir={out}/hydra")
+    result = json.loads(stdout.strip().splitlines()[-1])
+    for method in ("incremental", "dkrl", "dkac", "dkuc", "nndm"):
+        errors = result[method]
+        assert list(errors) == ["1", "3", "6", "9", "12", "15"]
+        assert all(v > 0 for v in errors.values())
+        payload = load_checkpoint(out / "models" / f"{method}.pt")
+        model = load_model(payload)
+        x0, u = torch.randn(2, 35), torch.randn(2, 3, 12)
+        assert model.predict_states(x0, u).shape == (2, 3, 35)
+    for name in ("kstep.md", "kstep.csv", "kstep.png", "metrics.json"):
+        assert (out / name).is_file()
+    assert "| DKRL |" in (out / "kstep.md").read_text()

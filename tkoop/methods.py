@@ -1,0 +1,126 @@
+"""The five methods of the paper as (model, loss) builders, one name each.
+
+=============  ==================================  =========================================
+name           model                               loss
+=============  ==================================  =========================================
+incremental    KoopmanModel (Eq. 3-4)              KoopmanKStepLoss (Eq. 6)
+dkuc           KoopmanModel (same structure)       ShiMengKStepLoss
+dkac           ControlAffineKoopmanModel           ShiMengKStepLoss(normalize_main=False)
+dkrl           LocalKoopmanModel (GMM, K = 5)      KoopmanKStepLoss (our reading)
+nndm           DeltaDynamicsModel                  DeltaMSELoss (one step)
+=============  ==================================  =========================================
+
+Common parameters follow Table 5 (n = 384 for Go2, hidden 256, 3 blocks, gamma 0.99,
+alpha 0.1); ``latent_dim`` is ignored by NNDM, which has no latent space.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from torchrl.objectives import LossModule
+
+from tkoop.data import TrajectoryDataset
+from tkoop.errors import TkoopConfigError
+from tkoop.models import (
+    ControlAffineKoopmanModel,
+    DeltaDynamicsModel,
+    KoopmanModel,
+    LocalKoopmanModel,
+)
+from tkoop.objectives import DeltaMSELoss, KoopmanKStepLoss, ShiMengKStepLoss
+
+METHODS = ("incremental", "dkrl", "dkac", "dkuc", "nndm")
+
+
+@dataclass
+class MethodConfig:
+    latent_dim: int = 384  # n^(0), Table 5 (Flat-Go2)
+    hidden: int = 256
+    blocks: int = 3
+    nndm_hidden: int = 256  # Table 5: 256 on Flat-Go2 (512 on Flat-ANYmal-D, Rough-Go2/G1)
+    gamma: float = 0.99
+    alpha: float = 0.1
+    dkrl_clusters: int = 5
+    loss_variant: str = "paper"  # or "released" (the authors' train.py)
+
+
+def dataset_statistics(dataset: TrajectoryDataset, traj_ids: torch.Tensor | None = None
+                       ) -> dict[str, torch.Tensor]:
+    """Mean / std of states, actions and normalised one-step state changes."""
+    rows = dataset.rows
+    if traj_ids is not None:
+        rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
+    x, u, traj = rows.get("state").double(), rows.get("action").double(), rows.get("traj_id")
+    mean, std = x.mean(0), x.std(0).clamp_min(1e-6)
+    same = traj[1:] == traj[:-1]
+    delta = ((x[1:] - x[:-1]) / std)[same]
+    return {"state_mean": mean.float(), "state_std": std.float(),
+            "action_mean": u.mean(0).float(), "action_std": u.std(0).clamp_min(1e-6).float(),
+            "delta_mean": delta.mean(0).float(), "delta_std": delta.std(0).clamp_min(1e-6).float(),
+            "states": x.float()}
+
+
+def build_model(method: str, state_dim: int, action_dim: int, cfg: MethodConfig,
+                stats: dict[str, torch.Tensor], latent_dim: int | None = None,
+                seed: int = 0) -> nn.Module:
+    """A freshly initialised model of ``method`` normalised with ``stats``."""
+    n = latent_dim or cfg.latent_dim
+    common = dict(state_mean=stats["state_mean"], state_std=stats["state_std"],
+                  hidden=cfg.hidden, blocks=cfg.blocks)
+    if method in ("incremental", "dkuc"):
+        return KoopmanModel(state_dim, action_dim, n, **common)
+    if method == "dkac":
+        return ControlAffineKoopmanModel(state_dim, action_dim, n, **common)
+    if method == "dkrl":
+        model = LocalKoopmanModel(state_dim, action_dim, n, num_clusters=cfg.dkrl_clusters,
+                                  **common)
+        x_bar = model.normalizer.normalize(stats["states"])
+        model.gmm.fit(x_bar, seed=seed)
+        return model
+    if method == "nndm":
+        return DeltaDynamicsModel(state_dim, action_dim, hidden=cfg.nndm_hidden,
+                                  blocks=cfg.blocks, **{k: stats[k] for k in (
+                                      "state_mean", "state_std", "action_mean", "action_std",
+                                      "delta_mean", "delta_std")})
+    raise TkoopConfigError(f"unknown method {method!r}; choose one of {METHODS}")
+
+
+def build_loss(method: str, model: nn.Module, cfg: MethodConfig) -> LossModule:
+    if method in ("incremental", "dkrl"):
+        return KoopmanKStepLoss(model, gamma=cfg.gamma, alpha=cfg.alpha,
+                                variant=cfg.loss_variant)
+    if method == "dkuc":
+        return ShiMengKStepLoss(model, gamma=cfg.gamma)
+    if method == "dkac":
+        return ShiMengKStepLoss(model, gamma=cfg.gamma, normalize_main=False)
+    if method == "nndm":
+        return DeltaMSELoss(model)
+    raise TkoopConfigError(f"unknown method {method!r}; choose one of {METHODS}")
+
+
+_CLASSES = {"KoopmanModel": KoopmanModel, "ControlAffineKoopmanModel": ControlAffineKoopmanModel,
+            "LocalKoopmanModel": LocalKoopmanModel, "DeltaDynamicsModel": DeltaDynamicsModel}
+
+
+def model_payload(method: str, model: nn.Module, **extra) -> dict:
+    """What :func:`load_model` needs to rebuild ``model`` (for save_checkpoint)."""
+    init = model.config()
+    if isinstance(model, LocalKoopmanModel):
+        init["num_clusters"] = model.num_clusters
+    return {"method": method, "class": type(model).__name__, "init": init,
+            "state_dict": model.state_dict(), **extra}
+
+
+def load_model(payload: dict) -> nn.Module:
+    """The model saved by :func:`model_payload`."""
+    cls = _CLASSES.get(payload.get("class"))
+    if cls is None:
+        raise TkoopConfigError(f"unknown model class {payload.get('class')!r}")
+    model = cls(**payload["init"])
+    if isinstance(model, LocalKoopmanModel):
+        model.gmm.fitted.fill_(True)
+    model.load_state_dict(payload["state_dict"])
+    return model
