@@ -27,7 +27,10 @@ class _TrackingTransition(nn.Module):
 
     def forward(self, state: torch.Tensor, action: torch.Tensor, reference: torch.Tensor,
                 ref_step: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        next_state = self.model(state, action)
+        lead = state.shape[:-1]  # any leading dims (none for a single step, candidates in CEM)
+        next_state = self.model(state.reshape(-1, state.shape[-1]),
+                                action.reshape(-1, action.shape[-1])).reshape(state.shape)
+        ref_step = ref_step.reshape(*lead, 1)
         index = ref_step.clamp(0, reference.shape[-2] - 1)
         target = torch.take_along_dim(reference, index.unsqueeze(-1).expand(
             *index.shape[:-1], 1, reference.shape[-1]), dim=-2).squeeze(-2)
