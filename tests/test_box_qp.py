@@ -1,0 +1,85 @@
+"""The condensed MPC QP and the batched box-QP solver against cvxpy + Clarabel."""
+
+from __future__ import annotations
+
+import cvxpy as cp
+import numpy as np
+import pytest
+import torch
+
+from tkoop import TkoopConfigError, TkoopDataError, TkoopSolverError
+from tkoop.control import BoxQP, condense
+
+
+def _stable_system(n: int, m: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    q, _ = torch.linalg.qr(torch.randn(n, n, generator=g, dtype=torch.float64))
+    A = q @ torch.diag(torch.rand(n, generator=g, dtype=torch.float64) * 0.6 + 0.35) @ q.T
+    return A, torch.randn(n, m, generator=g, dtype=torch.float64) * 0.5
+
+
+def _clarabel(mpc, z0, x_ref, lower, upper):
+    """Eq. 5 written directly in cvxpy (states as expressions of U), solved by Clarabel."""
+    out = []
+    for b in range(z0.shape[0]):
+        U = cp.Variable(mpc.C.shape[1])
+        err = mpc.M.numpy() @ z0[b].numpy() + mpc.C.numpy() @ U - x_ref[b].reshape(-1).numpy()
+        cost = cp.quad_form(err, cp.psd_wrap(mpc.Q_bar.numpy())) + cp.quad_form(
+            U, cp.psd_wrap(mpc.R_bar.numpy()))
+        problem = cp.Problem(cp.Minimize(cost), [U >= lower.numpy(), U <= upper.numpy()])
+        problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12,
+                      tol_feas=1e-12)
+        out.append(torch.as_tensor(U.value))
+    return torch.stack(out)
+
+
+@pytest.mark.parametrize("box", [10.0, 0.3])  # constraints inactive / active
+def test_box_qp_matches_clarabel(box: float) -> None:
+    n, m, nx, H, N = 12, 3, 5, 6, 8
+    A, B = _stable_system(n, m, 0)
+    mpc = condense(A, B, H, nx, Q=torch.ones(nx), R=1e-2 * torch.ones(m), F=2 * torch.ones(nx))
+    g = torch.Generator().manual_seed(1)
+    z0 = torch.randn(N, n, generator=g, dtype=torch.float64)
+    x_ref = torch.randn(N, H, nx, generator=g, dtype=torch.float64)
+    lower = torch.full((H * m,), -box, dtype=torch.float64)
+    upper = torch.full((H * m,), box, dtype=torch.float64)
+    solver = BoxQP(mpc.hessian, lower, upper)
+    sol = solver.solve(mpc.linear_term(z0, x_ref))
+    reference = _clarabel(mpc, z0, x_ref, lower, upper)
+    assert (sol.U - reference).abs().max() <= 1e-4 * 2 * box
+    ours, theirs = mpc.cost(sol.U, z0, x_ref), mpc.cost(reference, z0, x_ref)
+    assert ((ours - theirs).abs() / theirs.abs()).max() <= 1e-7
+    assert bool(sol.solved.all())
+    active = ((sol.U - lower).abs() < 1e-9) | ((upper - sol.U).abs() < 1e-9)
+    assert bool(active.any()) == (box < 1.0)
+
+
+def test_condensed_prediction_equals_simulation() -> None:
+    A, B = _stable_system(7, 2, 3)
+    mpc = condense(A, B, 4, 3, Q=1.0, R=0.0, F=1.0)
+    z0 = torch.randn(1, 7, dtype=torch.float64)
+    U = torch.randn(1, 8, dtype=torch.float64)
+    z, xs = z0[0], []
+    for k in range(4):
+        z = A @ z + B @ U[0, 2 * k:2 * k + 2]
+        xs.append(z[:3])
+    torch.testing.assert_close((z0 @ mpc.M.T + U @ mpc.C.T)[0], torch.cat(xs))
+
+
+def test_degenerate_problems_are_refused() -> None:
+    A, B = _stable_system(6, 2, 4)
+    mpc = condense(A, B, 3, 1, Q=1.0, R=0.0, F=1.0)  # 6 inputs, 3 outputs, R = 0
+    box = torch.ones(6, dtype=torch.float64)
+    with pytest.raises(TkoopSolverError, match="rank deficient.*R > 0"):
+        BoxQP(mpc.hessian, -box, box)
+    solver = BoxQP(mpc.hessian, -box, box, regularization=1e-6)  # documented fallback
+    assert solver.condition_number > 1
+    with pytest.raises(TkoopConfigError, match="u_min > u_max"):
+        BoxQP(mpc.hessian + torch.eye(6, dtype=torch.float64), box, -box)
+    ok = BoxQP(mpc.hessian + torch.eye(6, dtype=torch.float64), -box, box)
+    with pytest.raises(TkoopDataError, match="NaN"):
+        ok.solve(torch.full((2, 6), float("nan"), dtype=torch.float64))
+    with pytest.raises(TkoopConfigError, match="q must be"):
+        ok.solve(torch.zeros(2, 5, dtype=torch.float64))
+    with pytest.raises(TkoopConfigError, match="A must be"):
+        condense(torch.eye(3), torch.ones(4, 2), 2, 2, 1.0, 1.0, 1.0)

@@ -1,0 +1,161 @@
+"""A batched solver for box-constrained QPs that share one Hessian:
+
+.. math::
+
+    \\min_{l \\le U \\le u} \\tfrac12 U^\\top \\mathcal H U + q_b^\\top U, \\qquad b = 1..N
+
+ADMM in OSQP's form (constraint matrix I, over-relaxation alpha = 1.6, step
+rho = sqrt(lambda_min lambda_max) of the Hessian), with (H + rho I)^{-1} computed once per
+model, so one iteration is one (N, d) x (d, d) product. It stops on OSQP's primal and dual
+residuals, then *polishes*: with the active set read from the ADMM duals it solves the
+reduced equality-constrained problem by batched preconditioned conjugate gradients and
+keeps the polished point where it satisfies the KKT conditions (feasible, zero gradient on
+free entries, gradient pointing outward on active ones) to ``kkt_tol``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
+
+
+@dataclass
+class BoxQPSolution:
+    U: torch.Tensor  # (N, d) solution
+    dual: torch.Tensor  # (N, d) scaled ADMM dual (warm start of the next solve)
+    iterations: int  # ADMM iterations
+    primal_residual: torch.Tensor  # (N,) ||U_admm - Z||_inf
+    kkt_residual: torch.Tensor  # (N,) max violation of the KKT conditions at U
+    polished: torch.Tensor  # (N,) bool: the polished point was kept
+
+    @property
+    def solved(self) -> torch.Tensor:
+        return self.kkt_residual <= self._tol
+
+    _tol: float = 1e-6
+
+
+class BoxQP:
+    """Factorises once; :meth:`solve` handles any batch of linear terms."""
+
+    def __init__(self, hessian: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, *,
+                 rho: float | None = None, alpha: float = 1.6, eps_abs: float = 1e-7,
+                 eps_rel: float = 1e-7, max_iter: int = 4000, kkt_tol: float = 1e-6,
+                 regularization: float = 0.0) -> None:
+        d = hessian.shape[0]
+        if hessian.shape != (d, d):
+            raise TkoopConfigError(f"the Hessian must be square, got {tuple(hessian.shape)}")
+        lower, upper = torch.as_tensor(lower, dtype=hessian.dtype), torch.as_tensor(
+            upper, dtype=hessian.dtype)
+        if lower.shape != (d,) or upper.shape != (d,):
+            raise TkoopConfigError(f"bounds must have shape ({d},)")
+        if (lower > upper).any():
+            bad = int((lower > upper).nonzero()[0])
+            raise TkoopConfigError(f"u_min > u_max at entry {bad} ({float(lower[bad])} > "
+                                   f"{float(upper[bad])}): the box is empty")
+        if not torch.isfinite(hessian).all():
+            raise TkoopDataError("the Hessian holds NaN or inf: the model's A or B is not finite")
+        hessian = 0.5 * (hessian + hessian.T) + regularization * torch.eye(d, dtype=hessian.dtype)
+        eig = torch.linalg.eigvalsh(hessian)
+        lam_min, lam_max = float(eig[0]), float(eig[-1])
+        if lam_min <= 1e-12 * max(lam_max, 1e-300):
+            raise TkoopSolverError(
+                f"the MPC Hessian is rank deficient (eigenvalues in [{lam_min:.3g}, "
+                f"{lam_max:.3g}]): the inputs are not all determined by the cost. Use R > 0, "
+                f"or pass regularization=eps to add eps I")
+        self.hessian, self.lower, self.upper = hessian, lower, upper
+        self.rho = rho or math.sqrt(lam_min * lam_max)
+        self.alpha, self.eps_abs, self.eps_rel = alpha, eps_abs, eps_rel
+        self.max_iter, self.kkt_tol = max_iter, kkt_tol
+        eye = torch.eye(d, dtype=hessian.dtype, device=hessian.device)
+        self.inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian + self.rho * eye))
+        self.diag = torch.diagonal(hessian).clone()
+        self.condition_number = lam_max / lam_min
+
+    # ------------------------------------------------------------------------------------
+    def solve(self, q: torch.Tensor, warm_start: torch.Tensor | None = None,
+              dual: torch.Tensor | None = None) -> BoxQPSolution:
+        """Solves the N problems with linear terms ``q`` (N, d)."""
+        if q.ndim != 2 or q.shape[1] != self.hessian.shape[0]:
+            raise TkoopConfigError(f"q must be (N, {self.hessian.shape[0]}), got {tuple(q.shape)}")
+        if not torch.isfinite(q).all():
+            raise TkoopDataError("the QP's linear term holds NaN or inf (NaN state or reference)")
+        H, inv, rho, alpha = self.hessian, self.inverse, self.rho, self.alpha
+        z = (torch.zeros_like(q) if warm_start is None else warm_start.clone()).clamp(
+            self.lower, self.upper)
+        w = torch.zeros_like(q) if dual is None else dual.clone()
+        iterations = 0
+        for iterations in range(1, self.max_iter + 1):
+            x = (rho * (z - w) - q) @ inv
+            x_hat = alpha * x + (1 - alpha) * z
+            z_new = (x_hat + w).clamp(self.lower, self.upper)
+            w = w + x_hat - z_new
+            if iterations % 10 == 0 or iterations == self.max_iter:
+                primal = (x - z_new).abs().amax(-1)
+                dual_res = rho * (z_new - z).abs().amax(-1)
+                scale = torch.maximum(x.abs().amax(-1), z_new.abs().amax(-1))
+                grad_scale = torch.maximum((x @ H).abs().amax(-1), q.abs().amax(-1))
+                if bool((primal <= self.eps_abs + self.eps_rel * scale).all()
+                        and (dual_res <= self.eps_abs + self.eps_rel * grad_scale).all()):
+                    z = z_new
+                    break
+            z = z_new
+        primal = (x - z).abs().amax(-1)
+        U, polished = self._polish(z, w, q)
+        return BoxQPSolution(U=U, dual=w, iterations=iterations, primal_residual=primal,
+                             kkt_residual=self.kkt_residual(U, q), polished=polished,
+                             _tol=self.kkt_tol)
+
+    def kkt_residual(self, U: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """Max violation of: l <= U <= u; g_i = 0 where l < U_i < u; g_i >= 0 at l; g_i <= 0
+        at u (g = H U + q), relative to the gradient's scale. (N,)"""
+        g = U @ self.hessian + q
+        scale = 1.0 + q.abs().amax(-1, keepdim=True)
+        span = (self.upper - self.lower).clamp_min(1e-12)
+        at_low = (U - self.lower) <= 1e-9 * span
+        at_up = (self.upper - U) <= 1e-9 * span
+        violation = torch.where(at_low & ~at_up, (-g).clamp_min(0), g.abs())
+        violation = torch.where(at_up & ~at_low, g.clamp_min(0), violation)
+        violation = torch.where(at_low & at_up, torch.zeros_like(g), violation)
+        infeasible = (self.lower - U).clamp_min(0) + (U - self.upper).clamp_min(0)
+        return ((violation / scale).amax(-1)).maximum((infeasible / span).amax(-1))
+
+    def _polish(self, z: torch.Tensor, w: torch.Tensor, q: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Exact solve on the free set of the ADMM solution by preconditioned CG."""
+        y = self.rho * w  # y < 0: lower bound active, y > 0: upper bound active
+        tol = 1e-9 * (1.0 + y.abs().amax(-1, keepdim=True))
+        lower_active, upper_active = y < -tol, y > tol
+        fixed = lower_active | upper_active
+        free = (~fixed).to(z.dtype)
+        x_fixed = torch.where(lower_active, self.lower, torch.where(upper_active, self.upper,
+                                                                    torch.zeros_like(z)))
+        b = free * (-q - x_fixed @ self.hessian) + (1 - free) * x_fixed
+
+        def apply(p: torch.Tensor) -> torch.Tensor:  # S p, S = D H D + (I - D)
+            return free * ((free * p) @ self.hessian) + (1 - free) * p
+
+        precond = free * self.diag + (1 - free)
+        x = torch.where(fixed, x_fixed, z)
+        r = b - apply(x)
+        s = r / precond
+        p = s.clone()
+        rs = (r * s).sum(-1, keepdim=True)
+        b_norm = b.norm(dim=-1, keepdim=True).clamp_min(1e-300)
+        for _ in range(4 * z.shape[1]):
+            if bool((r.norm(dim=-1, keepdim=True) <= 1e-13 * b_norm).all()):
+                break
+            Ap = apply(p)
+            step = rs / (p * Ap).sum(-1, keepdim=True).clamp_min(1e-300)
+            x = x + step * p
+            r = r - step * Ap
+            s = r / precond
+            rs_new = (r * s).sum(-1, keepdim=True)
+            p = s + (rs_new / rs.clamp_min(1e-300)) * p
+            rs = rs_new
+        better = self.kkt_residual(x, q) <= self.kkt_residual(z, q)
+        return torch.where(better[:, None], x, z), better

@@ -1,0 +1,103 @@
+"""Eq. 5 condensed over the inputs: a box-constrained QP whose Hessian depends only on the model.
+
+With z_{k+1} = A z_k + B u_k and P = [I_{n'} 0] the predicted states are
+
+.. math::
+
+    \\hat X = [P z_1; \\dots; P z_H] = M z_t + C U, \\qquad
+    M = \\begin{bmatrix} P A \\\\ \\vdots \\\\ P A^H \\end{bmatrix}, \\quad
+    C_{k j} = P A^{k-1-j} B \\; (j < k)
+
+and Eq. 5, :math:`\\sum_{k=1}^{H-1} \\|\\hat x_k - x^*_k\\|_Q^2 + \\|\\hat x_H - x^*_H\\|_F^2 +
+\\sum_{j=0}^{H-1} \\|u_j\\|_R^2`, becomes
+
+.. math::
+
+    \\min_{u_{min} \\le U \\le u_{max}} \\tfrac12 U^\\top \\mathcal H U + q^\\top U, \\qquad
+    \\mathcal H = 2 (C^\\top \\bar Q C + \\bar R), \\quad
+    q = 2 C^\\top \\bar Q (M z_t - X^*)
+
+with :math:`\\bar Q = \\mathrm{blkdiag}(Q, \\dots, Q, F)`, :math:`\\bar R = \\mathrm{blkdiag}(R, \\dots, R)`.
+Only q changes from one control step to the next; it is affine in z_t and X*.
+Shapes: A (n, n), B (n, m), U = vec(u_0..u_{H-1}) (H m), X* = vec(x*_1..x*_H) (H n').
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from tkoop.errors import TkoopConfigError
+
+
+def _as_matrix(weight: torch.Tensor, dim: int, name: str) -> torch.Tensor:
+    weight = torch.as_tensor(weight)
+    if weight.ndim == 0:
+        return weight * torch.eye(dim, dtype=weight.dtype)
+    if weight.ndim == 1:
+        if weight.shape[0] != dim:
+            raise TkoopConfigError(f"{name} has {weight.shape[0]} weights, expected {dim}")
+        return torch.diag(weight)
+    if weight.shape != (dim, dim):
+        raise TkoopConfigError(f"{name} must be ({dim}, {dim}), got {tuple(weight.shape)}")
+    return weight
+
+
+@dataclass
+class CondensedMPC:
+    """The condensed problem of one model; build with :func:`condense`."""
+
+    M: torch.Tensor  # (H n', n)
+    C: torch.Tensor  # (H n', H m)
+    Q_bar: torch.Tensor  # (H n', H n')
+    R_bar: torch.Tensor  # (H m, H m)
+    hessian: torch.Tensor  # (H m, H m)
+    horizon: int
+    state_dim: int
+    action_dim: int
+
+    def linear_term(self, z0: torch.Tensor, x_ref: torch.Tensor) -> torch.Tensor:
+        """q = 2 C^T Q_bar (M z0 - X*): z0 (B, n), x_ref (B, H, n') -> (B, H m)."""
+        residual = z0 @ self.M.T - x_ref.reshape(x_ref.shape[0], -1)
+        return 2.0 * (residual @ self.Q_bar) @ self.C
+
+    def cost(self, U: torch.Tensor, z0: torch.Tensor, x_ref: torch.Tensor) -> torch.Tensor:
+        """Eq. 5 evaluated directly (not through the QP): (B,)."""
+        err = z0 @ self.M.T + U @ self.C.T - x_ref.reshape(x_ref.shape[0], -1)
+        return (err @ self.Q_bar * err).sum(-1) + (U @ self.R_bar * U).sum(-1)
+
+
+def condense(A: torch.Tensor, B: torch.Tensor, horizon: int, state_dim: int,
+             Q: torch.Tensor, R: torch.Tensor, F: torch.Tensor) -> CondensedMPC:
+    """M, C, Q_bar and the Hessian of Eq. 5 for z+ = A z + B u (see the module doc).
+
+    Q, F: (n', n') or (n',) diagonal or a scalar; R: (m, m), (m,) or a scalar.
+    """
+    n, m = B.shape
+    if A.shape != (n, n):
+        raise TkoopConfigError(f"A must be ({n}, {n}) to match B {tuple(B.shape)}, got "
+                               f"{tuple(A.shape)}")
+    if not 0 < state_dim <= n:
+        raise TkoopConfigError(f"state_dim n' = {state_dim} must lie in [1, n = {n}]")
+    if horizon < 1:
+        raise TkoopConfigError("the horizon must be >= 1")
+    dtype = A.dtype
+    Q = _as_matrix(Q, state_dim, "Q").to(dtype)
+    F = _as_matrix(F, state_dim, "F").to(dtype)
+    R = _as_matrix(R, m, "R").to(dtype)
+    powers = [A[:state_dim]]  # P A^k, k = 1..H
+    for _ in range(horizon - 1):
+        powers.append(powers[-1] @ A)
+    M = torch.cat(powers, 0)
+    pab = [B[:state_dim]] + [p @ B for p in powers[:-1]]  # P A^k B, k = 0..H-1
+    C = torch.zeros(horizon * state_dim, horizon * m, dtype=dtype)
+    for k in range(horizon):  # row block k is x_{k+1}
+        for j in range(k + 1):
+            C[k * state_dim:(k + 1) * state_dim, j * m:(j + 1) * m] = pab[k - j]
+    Q_bar = torch.block_diag(*([Q] * (horizon - 1) + [F]))
+    R_bar = torch.block_diag(*([R] * horizon))
+    hessian = 2.0 * (C.T @ Q_bar @ C + R_bar)
+    hessian = 0.5 * (hessian + hessian.T)
+    return CondensedMPC(M=M, C=C, Q_bar=Q_bar, R_bar=R_bar, hessian=hessian, horizon=horizon,
+                        state_dim=state_dim, action_dim=m)
