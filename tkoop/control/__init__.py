@@ -1,6 +1,12 @@
-"""Linear MPC of Eq. 5: the condensed QP and its batched solver (work in progress: issue 5)."""
+"""Linear MPC of Eq. 5: cvxpy definition, cvxpylayers and batched torch backends."""
 
 from tkoop.control.box_qp import BoxQP, BoxQPSolution
 from tkoop.control.condensed import CondensedMPC, condense
+from tkoop.control.cvx import CvxpyMPC, build_cvxpy_mpc
+from tkoop.control.diff import BoxQPFunction
+from tkoop.control.mpc import BACKENDS, LinearMPC, released_closed_form, solve_mpc
 
-__all__ = ["BoxQP", "BoxQPSolution", "CondensedMPC", "condense"]
+__all__ = [
+    "BACKENDS", "BoxQP", "BoxQPFunction", "BoxQPSolution", "CondensedMPC", "CvxpyMPC",
+    "LinearMPC", "build_cvxpy_mpc", "condense", "released_closed_form", "solve_mpc",
+]

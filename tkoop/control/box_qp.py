@@ -131,31 +131,38 @@ class BoxQP:
         tol = 1e-9 * (1.0 + y.abs().amax(-1, keepdim=True))
         lower_active, upper_active = y < -tol, y > tol
         fixed = lower_active | upper_active
-        free = (~fixed).to(z.dtype)
         x_fixed = torch.where(lower_active, self.lower, torch.where(upper_active, self.upper,
                                                                     torch.zeros_like(z)))
-        b = free * (-q - x_fixed @ self.hessian) + (1 - free) * x_fixed
-
-        def apply(p: torch.Tensor) -> torch.Tensor:  # S p, S = D H D + (I - D)
-            return free * ((free * p) @ self.hessian) + (1 - free) * p
-
-        precond = free * self.diag + (1 - free)
-        x = torch.where(fixed, x_fixed, z)
-        r = b - apply(x)
-        s = r / precond
-        p = s.clone()
-        rs = (r * s).sum(-1, keepdim=True)
-        b_norm = b.norm(dim=-1, keepdim=True).clamp_min(1e-300)
-        for _ in range(4 * z.shape[1]):
-            if bool((r.norm(dim=-1, keepdim=True) <= 1e-13 * b_norm).all()):
-                break
-            Ap = apply(p)
-            step = rs / (p * Ap).sum(-1, keepdim=True).clamp_min(1e-300)
-            x = x + step * p
-            r = r - step * Ap
-            s = r / precond
-            rs_new = (r * s).sum(-1, keepdim=True)
-            p = s + (rs_new / rs.clamp_min(1e-300)) * p
-            rs = rs_new
+        x = x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian)
         better = self.kkt_residual(x, q) <= self.kkt_residual(z, q)
         return torch.where(better[:, None], x, z), better
+
+
+def masked_solve(hessian: torch.Tensor, free: torch.Tensor, rhs: torch.Tensor,
+                 iterations: int | None = None) -> torch.Tensor:
+    """Solves H_FF w_F = rhs_F per row (w = 0 off F) by Jacobi-preconditioned CG."""
+    free = free.to(rhs.dtype)
+    b = free * rhs
+
+    def apply(p: torch.Tensor) -> torch.Tensor:
+        return free * ((free * p) @ hessian) + (1 - free) * p
+
+    precond = free * torch.diagonal(hessian) + (1 - free)
+    x = torch.zeros_like(b)
+    r = b.clone()
+    s = r / precond
+    p = s.clone()
+    rs = (r * s).sum(-1, keepdim=True)
+    b_norm = b.norm(dim=-1, keepdim=True).clamp_min(1e-300)
+    for _ in range(iterations or 4 * rhs.shape[-1]):
+        if bool((r.norm(dim=-1, keepdim=True) <= 1e-13 * b_norm).all()):
+            break
+        Ap = apply(p)
+        step = rs / (p * Ap).sum(-1, keepdim=True).clamp_min(1e-300)
+        x = x + step * p
+        r = r - step * Ap
+        s = r / precond
+        rs_new = (r * s).sum(-1, keepdim=True)
+        p = s + (rs_new / rs.clamp_min(1e-300)) * p
+        rs = rs_new
+    return free * x

@@ -1,0 +1,102 @@
+"""solve_mpc: torch backend against cvxpy + Clarabel and cvxpylayers; gradients by finite
+differences; the authors' closed form."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tkoop import TkoopDataError
+from tkoop.control import LinearMPC, released_closed_form, solve_mpc
+
+N, M_IN, NX, H = 10, 2, 4, 5
+
+
+def _problem(seed: int = 0, batch: int = 4):
+    g = torch.Generator().manual_seed(seed)
+    q, _ = torch.linalg.qr(torch.randn(N, N, generator=g, dtype=torch.float64))
+    A = q @ torch.diag(torch.rand(N, generator=g, dtype=torch.float64) * 0.5 + 0.45) @ q.T
+    B = torch.randn(N, M_IN, generator=g, dtype=torch.float64) * 0.5
+    z0 = torch.randn(batch, N, generator=g, dtype=torch.float64)
+    x_ref = torch.randn(batch, H, NX, generator=g, dtype=torch.float64)
+    return A, B, z0, x_ref
+
+
+WEIGHTS = dict(Q=torch.ones(NX, dtype=torch.float64), R=0.05 * torch.ones(M_IN,
+                                                                           dtype=torch.float64),
+               F=3 * torch.ones(NX, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("box", [20.0, 0.4])
+def test_backends_agree(box: float) -> None:
+    A, B, z0, x_ref = _problem()
+    lo, hi = -box * torch.ones(M_IN, dtype=torch.float64), box * torch.ones(M_IN,
+                                                                            dtype=torch.float64)
+    ours = solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=lo, u_max=hi)
+    clarabel = solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=lo, u_max=hi, backend="cvxpy")
+    layers = solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=lo, u_max=hi, backend="cvxpylayers")
+    assert ours.shape == (4, H, M_IN)
+    assert (ours - clarabel).abs().max() <= 1e-4 * 2 * box
+    assert (layers - clarabel).abs().max() <= 1e-4 * 2 * box
+
+
+def test_torch_gradients_match_finite_differences_and_cvxpylayers() -> None:
+    A, B, z0, x_ref = _problem(1, batch=2)
+    lo, hi = -0.5 * torch.ones(M_IN, dtype=torch.float64), 0.5 * torch.ones(M_IN,
+                                                                            dtype=torch.float64)
+    weights = torch.linspace(0.5, 1.5, 2 * H * M_IN, dtype=torch.float64).reshape(2, H, M_IN)
+    q_diag = WEIGHTS["Q"].clone().requires_grad_(True)
+
+    def objective(z, r, qd, backend="torch"):
+        U = solve_mpc(A, B, z, r, Q=qd, R=WEIGHTS["R"], F=WEIGHTS["F"], u_min=lo, u_max=hi,
+                      backend=backend)
+        return (U * weights).sum()
+
+    z = z0.clone().requires_grad_(True)
+    r = x_ref.clone().requires_grad_(True)
+    objective(z, r, q_diag).backward()
+    eps = 1e-6
+    for tensor, grad in ((z0, z.grad), (x_ref, r.grad), (WEIGHTS["Q"], q_diag.grad)):
+        flat = tensor.reshape(-1)
+        for index in (0, flat.numel() // 2, flat.numel() - 1):
+            plus, minus = tensor.clone(), tensor.clone()
+            plus.reshape(-1)[index] += eps
+            minus.reshape(-1)[index] -= eps
+            args_p = [plus if tensor is t else t for t in (z0, x_ref, WEIGHTS["Q"])]
+            args_m = [minus if tensor is t else t for t in (z0, x_ref, WEIGHTS["Q"])]
+            numeric = (objective(*args_p) - objective(*args_m)) / (2 * eps)
+            assert float(grad.reshape(-1)[index]) == pytest.approx(float(numeric), rel=1e-5,
+                                                                   abs=1e-7)
+    z2 = z0.clone().requires_grad_(True)
+    objective(z2, x_ref, WEIGHTS["Q"], backend="cvxpylayers").backward()
+    torch.testing.assert_close(z2.grad, z.grad, rtol=1e-3, atol=1e-4)
+
+
+def test_warm_start_reuses_the_factorisation() -> None:
+    A, B, z0, x_ref = _problem(2)
+    lo, hi = -torch.ones(M_IN, dtype=torch.float64), torch.ones(M_IN, dtype=torch.float64)
+    mpc = LinearMPC(A, B, NX, H, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], lo, hi)
+    cold = mpc.solve(z0, x_ref)
+    warm = mpc.solve(z0, x_ref, warm_start=cold)
+    torch.testing.assert_close(warm, cold, atol=1e-8, rtol=0)
+    assert LinearMPC.shift(cold)[:, :-1].equal(cold[:, 1:])
+
+
+def test_released_closed_form_is_least_squares_then_clamp() -> None:
+    A, B, z0, x_ref = _problem(3)
+    big = 1e3 * torch.ones(4, M_IN, dtype=torch.float64)
+    free = released_closed_form(A, B, z0, x_ref, -big, big)
+    same = solve_mpc(A, B, z0, x_ref, Q=1.0, R=1e-12, F=1.0, u_min=-big[0], u_max=big[0],
+                     regularization=0.0)
+    torch.testing.assert_close(free, same, atol=1e-5, rtol=1e-5)
+    low, high = -0.1 * torch.ones(4, M_IN, dtype=torch.float64), 0.2 * torch.ones(
+        4, M_IN, dtype=torch.float64)
+    clamped = released_closed_form(A, B, z0, x_ref, low, high)
+    torch.testing.assert_close(clamped, free.clamp(-0.1, 0.2))
+
+
+def test_nan_state_gives_an_error_not_an_action() -> None:
+    A, B, z0, x_ref = _problem()
+    z0[1, 3] = float("nan")
+    with pytest.raises(TkoopDataError, match="NaN"):
+        solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=-torch.ones(M_IN), u_max=torch.ones(M_IN))
