@@ -1,5 +1,7 @@
-"""Metrics of the paper: k-step prediction error E_pre(k) (Section 4.1)."""
+"""Metrics of the paper: E_pre(k) (Section 4.1) and the tracking metrics of Appendix E.4."""
 
 from tkoop.metrics.prediction import PAPER_KS, kstep_prediction_error
+from tkoop.metrics.tracking import METRICS, TrackingTrajectories, survival_steps, tracking_metrics
 
-__all__ = ["PAPER_KS", "kstep_prediction_error"]
+__all__ = ["METRICS", "PAPER_KS", "TrackingTrajectories", "kstep_prediction_error",
+           "survival_steps", "tracking_metrics"]
