@@ -100,3 +100,53 @@ def test_nan_state_gives_an_error_not_an_action() -> None:
     z0[1, 3] = float("nan")
     with pytest.raises(TkoopDataError, match="NaN"):
         solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=-torch.ones(M_IN), u_max=torch.ones(M_IN))
+
+
+def _exact_linear(cls=None, **kw):
+    """A Koopman model whose latent dynamics are x+ = F x + G u exactly (g' = 0)."""
+    from tkoop.models import KoopmanModel
+
+    cls = cls or KoopmanModel
+    torch.manual_seed(0)
+    model = cls(NX, M_IN, NX + 3, hidden=8, blocks=1, **kw)
+    g = torch.Generator().manual_seed(5)
+    F = torch.linalg.qr(torch.randn(NX, NX, generator=g))[0] * 0.9
+    G = torch.randn(NX, M_IN, generator=g)
+    with torch.no_grad():
+        model.lift_net.final.weight.zero_()
+        model.lift_net.final.bias.zero_()
+        if hasattr(model, "A"):
+            model.A.weight.zero_()
+            model.A.weight[:NX, :NX] = F
+            model.B.weight.zero_()
+            model.B.weight[:NX] = G
+        else:
+            model.A_k.zero_()
+            model.A_k[:, :NX, :NX] = F
+            model.B_k.zero_()
+            model.B_k[:, :NX] = G
+    return model, F, G
+
+
+def test_mpc_policy_recovers_the_actions_behind_a_reachable_reference() -> None:
+    from tkoop.control.policy import KoopmanMPCPolicy, as_policy_module
+    from tensordict import TensorDict
+    from tkoop.models import LocalKoopmanModel
+
+    for cls in (None, LocalKoopmanModel):
+        kw = {"num_clusters": 2} if cls else {}
+        model, F, G = _exact_linear(cls, **kw)
+        if cls:
+            model.gmm.fit(torch.randn(50, NX), seed=0)
+        g = torch.Generator().manual_seed(6)
+        u_true = 0.3 * torch.rand(3, H, M_IN, generator=g) - 0.15
+        x0 = torch.randn(3, NX, generator=g)
+        x, ref = x0, []
+        for k in range(H):
+            x = x @ F.T + u_true[:, k] @ G.T
+            ref.append(x)
+        policy = KoopmanMPCPolicy(model, H, -torch.ones(M_IN), torch.ones(M_IN), Q=1.0,
+                                  R=1e-9)
+        module = as_policy_module(policy)
+        td = module(TensorDict(state=x0, reference=torch.stack(ref, 1), batch_size=[3]))
+        torch.testing.assert_close(td["action"], u_true[:, 0], atol=1e-4, rtol=0)

@@ -78,21 +78,26 @@ class BoxQP:
 
     # ------------------------------------------------------------------------------------
     def solve(self, q: torch.Tensor, warm_start: torch.Tensor | None = None,
-              dual: torch.Tensor | None = None) -> BoxQPSolution:
-        """Solves the N problems with linear terms ``q`` (N, d)."""
+              dual: torch.Tensor | None = None, lower: torch.Tensor | None = None,
+              upper: torch.Tensor | None = None) -> BoxQPSolution:
+        """Solves the N problems with linear terms ``q`` (N, d); ``lower``/``upper`` (N, d)
+        replace the solver's shared bounds for this call (e.g. DKAC's virtual inputs)."""
         if q.ndim != 2 or q.shape[1] != self.hessian.shape[0]:
             raise TkoopConfigError(f"q must be (N, {self.hessian.shape[0]}), got {tuple(q.shape)}")
         if not torch.isfinite(q).all():
             raise TkoopDataError("the QP's linear term holds NaN or inf (NaN state or reference)")
+        lo = self.lower if lower is None else lower
+        hi = self.upper if upper is None else upper
+        if lower is not None and (lo > hi).any():
+            raise TkoopConfigError("lower > upper in the per-call bounds: the box is empty")
         H, inv, rho, alpha = self.hessian, self.inverse, self.rho, self.alpha
-        z = (torch.zeros_like(q) if warm_start is None else warm_start.clone()).clamp(
-            self.lower, self.upper)
+        z = (torch.zeros_like(q) if warm_start is None else warm_start.clone()).clamp(lo, hi)
         w = torch.zeros_like(q) if dual is None else dual.clone()
         iterations = 0
         for iterations in range(1, self.max_iter + 1):
             x = (rho * (z - w) - q) @ inv
             x_hat = alpha * x + (1 - alpha) * z
-            z_new = (x_hat + w).clamp(self.lower, self.upper)
+            z_new = (x_hat + w).clamp(lo, hi)
             w = w + x_hat - z_new
             if iterations % 10 == 0 or iterations == self.max_iter:
                 primal = (x - z_new).abs().amax(-1)
@@ -105,36 +110,39 @@ class BoxQP:
                     break
             z = z_new
         primal = (x - z).abs().amax(-1)
-        U, polished = self._polish(z, w, q)
+        U, polished = self._polish(z, w, q, lo, hi)
         return BoxQPSolution(U=U, dual=w, iterations=iterations, primal_residual=primal,
-                             kkt_residual=self.kkt_residual(U, q), polished=polished,
+                             kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
                              _tol=self.kkt_tol)
 
-    def kkt_residual(self, U: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    def kkt_residual(self, U: torch.Tensor, q: torch.Tensor, lower: torch.Tensor | None = None,
+                     upper: torch.Tensor | None = None) -> torch.Tensor:
         """Max violation of: l <= U <= u; g_i = 0 where l < U_i < u; g_i >= 0 at l; g_i <= 0
         at u (g = H U + q), relative to the gradient's scale. (N,)"""
+        lower = self.lower if lower is None else lower
+        upper = self.upper if upper is None else upper
         g = U @ self.hessian + q
         scale = 1.0 + q.abs().amax(-1, keepdim=True)
-        span = (self.upper - self.lower).clamp_min(1e-12)
-        at_low = (U - self.lower) <= 1e-9 * span
-        at_up = (self.upper - U) <= 1e-9 * span
+        span = (upper - lower).clamp_min(1e-12)
+        at_low = (U - lower) <= 1e-9 * span
+        at_up = (upper - U) <= 1e-9 * span
         violation = torch.where(at_low & ~at_up, (-g).clamp_min(0), g.abs())
         violation = torch.where(at_up & ~at_low, g.clamp_min(0), violation)
         violation = torch.where(at_low & at_up, torch.zeros_like(g), violation)
-        infeasible = (self.lower - U).clamp_min(0) + (U - self.upper).clamp_min(0)
+        infeasible = (lower - U).clamp_min(0) + (U - upper).clamp_min(0)
         return ((violation / scale).amax(-1)).maximum((infeasible / span).amax(-1))
 
-    def _polish(self, z: torch.Tensor, w: torch.Tensor, q: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _polish(self, z: torch.Tensor, w: torch.Tensor, q: torch.Tensor, lower: torch.Tensor,
+                upper: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Exact solve on the free set of the ADMM solution by preconditioned CG."""
         y = self.rho * w  # y < 0: lower bound active, y > 0: upper bound active
         tol = 1e-9 * (1.0 + y.abs().amax(-1, keepdim=True))
         lower_active, upper_active = y < -tol, y > tol
         fixed = lower_active | upper_active
-        x_fixed = torch.where(lower_active, self.lower, torch.where(upper_active, self.upper,
-                                                                    torch.zeros_like(z)))
+        x_fixed = torch.where(lower_active, lower, torch.where(upper_active, upper,
+                                                               torch.zeros_like(z)))
         x = x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian)
-        better = self.kkt_residual(x, q) <= self.kkt_residual(z, q)
+        better = self.kkt_residual(x, q, lower, upper) <= self.kkt_residual(z, q, lower, upper)
         return torch.where(better[:, None], x, z), better
 
 

@@ -30,13 +30,17 @@ class BoxQPFunction(torch.autograd.Function):
     def forward(ctx, hessian: torch.Tensor, q: torch.Tensor, lower: torch.Tensor,
                 upper: torch.Tensor, solver: BoxQP, warm_start: torch.Tensor | None
                 ) -> torch.Tensor:
-        solution = solver.solve(q.detach(), warm_start=warm_start)
+        per_row = lower.ndim == 2
+        solution = solver.solve(q.detach(), warm_start=warm_start,
+                                lower=lower if per_row else None,
+                                upper=upper if per_row else None)
         U = solution.U
         span = (upper - lower).clamp_min(1e-12)
         at_low = (U - lower) <= 1e-9 * span
         at_up = (upper - U) <= 1e-9 * span
         ctx.save_for_backward(hessian, U, at_low, at_up)
         ctx.solution = solution
+        ctx.shared_bounds = not per_row
         return U
 
     @staticmethod
@@ -47,6 +51,8 @@ class BoxQPFunction(torch.autograd.Function):
         grad_q = -w
         grad_h = -0.5 * (w.T @ U + U.T @ w)
         residual = grad_U - w @ hessian
-        grad_lower = torch.where(at_low, residual, torch.zeros_like(residual)).sum(0)
-        grad_upper = torch.where(at_up & ~at_low, residual, torch.zeros_like(residual)).sum(0)
+        grad_lower = torch.where(at_low, residual, torch.zeros_like(residual))
+        grad_upper = torch.where(at_up & ~at_low, residual, torch.zeros_like(residual))
+        if ctx.shared_bounds:
+            grad_lower, grad_upper = grad_lower.sum(0), grad_upper.sum(0)
         return grad_h, grad_q, grad_lower, grad_upper, None, None

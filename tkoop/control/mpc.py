@@ -62,15 +62,21 @@ class LinearMPC:
         self.last_solution = None
 
     def solve(self, z0: torch.Tensor, x_ref: torch.Tensor,
-              warm_start: torch.Tensor | None = None) -> torch.Tensor:
-        """U (batch, H, m); ``warm_start`` (batch, H, m), e.g. :meth:`shift` of the last U."""
+              warm_start: torch.Tensor | None = None, u_min: torch.Tensor | None = None,
+              u_max: torch.Tensor | None = None) -> torch.Tensor:
+        """U (batch, H, m); ``warm_start`` (batch, H, m), e.g. :meth:`shift` of the last U;
+        ``u_min``/``u_max`` (batch, m) override the bounds per row for this call."""
         q = self.condensed.linear_term(z0, x_ref)
         hessian = self.condensed.hessian
         if self.regularization:
             hessian = hessian + self.regularization * torch.eye(hessian.shape[0],
                                                                 dtype=hessian.dtype)
         flat = None if warm_start is None else warm_start.reshape(z0.shape[0], -1)
-        U = BoxQPFunction.apply(hessian, q, self.lower, self.upper, self.solver, flat)
+        lower, upper = self.lower, self.upper
+        if u_min is not None:
+            lower = u_min.to(q.dtype).repeat(1, self.horizon)
+            upper = u_max.to(q.dtype).repeat(1, self.horizon)
+        U = BoxQPFunction.apply(hessian, q, lower, upper, self.solver, flat)
         return U.reshape(z0.shape[0], self.horizon, self.action_dim)
 
     @staticmethod
