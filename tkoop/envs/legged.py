@@ -405,6 +405,16 @@ class LeggedEnv(EnvBase):
             self._sample_commands(due)
 
     # ------------------------------------------------------------------ misc
+    def push(self, delta_lin_vel: torch.Tensor) -> TensorDict:
+        """Adds (N, 3) world-frame velocity kicks [m/s] to the bases (IsaacLab's
+        push_by_setting_velocity) and returns the observation keys of the kicked state."""
+        delta = torch.as_tensor(delta_lin_vel, dtype=torch.float64).cpu().numpy()
+        if delta.shape != (self.num_envs, 3):
+            raise TkoopConfigError(f"push takes ({self.num_envs}, 3) velocities, got "
+                                   f"{delta.shape}")
+        self._phys[:, self._qvel.start:self._qvel.start + 3] += delta
+        return self._observe(None)
+
     def simulation_state(self) -> dict:
         """Everything that evolves while the env runs (physics, commands, counters, RNG),
         so that a checkpointed run resumes exactly; see :meth:`load_simulation_state`."""

@@ -1,0 +1,170 @@
+"""Reference tracking in LeggedEnv (Sections 4.1, 4.3; Appendix E.4).
+
+All references are tracked in parallel, one robot each, for ``steps`` control steps (200,
+the T_sur bound) starting at ``start_index`` (the authors start at 20). Each robot starts
+on the noisy reference's state x_hat at the start index (quaternion renormalised; root x, y
+and, for humanoids, the orientation taken from the reference's MuJoCo state), and at step t
+the controller sees the window x_hat_{t+1..t+H}. Controllers:
+
+- an MPC policy (:class:`tkoop.control.policy.KoopmanMPCPolicy`): ``mpc_controller``;
+- ``replay``: the reference's own recorded actions, open loop;
+- ``ppo``: the walking policy that made the references, given their commands.
+
+Push protocol: every ``push_interval_s`` the bases get a horizontal velocity kick drawn
+from U(-k, k)^2 [m/s], seeded (IsaacLab's push event); k = 0 is the plain protocol.
+
+Errors are measured against the clean reference R (the noisy R-hat is what is tracked);
+env terminations are off, failure is eps_fail on the joint error (Table 4). The tracking
+data come back as rows [N, steps + 1] with a validity mask that keeps each robot's steps up
+to ``failure_margin`` steps past its failure: D_incre, failures included.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm import tqdm
+
+from tkoop.envs import LeggedEnv
+from tkoop.envs.rotations import quat_to_matrix
+from tkoop.errors import TkoopDataError
+from tkoop.metrics import TrackingTrajectories, tracking_metrics
+
+
+@dataclass
+class TrackingConfig:
+    steps: int = 200
+    start_index: int = 20
+    horizon: int = 16
+    push_velocity: float = 0.0  # [m/s]; 0: plain protocol
+    push_interval_s: float = 1.5
+    failure_margin: int = 10  # steps kept in the data after a robot's failure
+    seed: int = 0
+
+
+def references_tensor(trajectories: list[TensorDict]) -> TensorDict:
+    """Stacks equal-length reference trajectories ([L] TensorDicts) into [N, L]."""
+    lengths = {t.batch_size[0] for t in trajectories}
+    if len(lengths) != 1:
+        raise TkoopDataError(f"references must share one length, got {sorted(lengths)}")
+    return torch.stack(trajectories, 0)
+
+
+def start_state(env: LeggedEnv, refs: TensorDict, index: int) -> tuple[torch.Tensor, ...]:
+    """qpos, qvel of the noisy reference state at ``index`` (see the module doc)."""
+    sl = env.layout.slices()
+    x = refs["state_noisy"][:, index].double()
+    mj = refs["mj_state"][:, index].double()
+    nq = env.robot.model.nq
+    qpos, qvel = mj[:, 1:1 + nq].clone(), mj[:, 1 + nq:1 + nq + env.robot.model.nv].clone()
+    qpos[:, env.robot.qpos_adr] = x[:, sl["joint_pos"]]
+    qvel[:, env.robot.dof_adr] = x[:, sl["joint_vel"]]
+    qpos[:, 2] = x[:, sl["base_height"]].squeeze(-1)
+    if env.layout.with_orientation:
+        quat = x[:, sl["base_quat"]]
+        qpos[:, 3:7] = quat / quat.norm(dim=-1, keepdim=True)
+    qvel[:, 0:3] = x[:, sl["base_lin_vel"]]
+    rot = torch.from_numpy(quat_to_matrix(qpos[:, 3:7].numpy()))
+    qvel[:, 3:6] = (rot.transpose(-1, -2) @ x[:, sl["base_ang_vel"]].unsqueeze(-1)).squeeze(-1)
+    return qpos, qvel
+
+
+def _trajectories(env: LeggedEnv, states: torch.Tensor, mj_states: torch.Tensor
+                  ) -> TrackingTrajectories:
+    sl, nq = env.layout.slices(), env.robot.model.nq
+    qpos, qvel = mj_states[..., 1:1 + nq].double(), mj_states[..., 1 + nq:].double()
+    quat = qpos[..., 3:7] / qpos[..., 3:7].norm(dim=-1, keepdim=True)
+    rot = torch.from_numpy(quat_to_matrix(quat.reshape(-1, 4).numpy())).reshape(
+        *quat.shape[:-1], 3, 3)
+    ang_w = (rot @ qvel[..., 3:6].unsqueeze(-1)).squeeze(-1)
+    return TrackingTrajectories(states[..., sl["joint_pos"]].double(),
+                                states[..., sl["joint_vel"]].double(), qpos[..., 0:3], quat,
+                                qvel[..., 0:3], ang_w)
+
+
+def mpc_controller(policy) -> Callable[[TensorDict], torch.Tensor]:
+    def act(td: TensorDict) -> torch.Tensor:
+        return policy(td["state"], td["reference"])
+    act.reset = policy.reset
+    return act
+
+
+def replay_controller(td: TensorDict) -> torch.Tensor:
+    return td["ref_action"]
+
+
+def ppo_controller(actor) -> Callable[[TensorDict], torch.Tensor]:
+    def act(td: TensorDict) -> torch.Tensor:
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return actor(TensorDict(observation=td["observation"],
+                                    batch_size=td.batch_size))["action"]
+    return act
+
+
+@torch.no_grad()
+def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs: TensorDict,
+          cfg: TrackingConfig, eps_fail: float, progress: bool = True) -> dict:
+    """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state)."""
+    n, length = refs.batch_size
+    need = cfg.start_index + cfg.steps + cfg.horizon
+    if n != env.num_envs:
+        raise TkoopDataError(f"{n} references for {env.num_envs} robots: build the env with "
+                             f"num_envs={n}")
+    if length < cfg.start_index + cfg.steps + 1:
+        raise TkoopDataError(f"references of {length} steps are too short for start "
+                             f"{cfg.start_index} + {cfg.steps} steps")
+    last = length - 1
+    window_index = lambda t: torch.clamp(torch.arange(t + 1, t + 1 + cfg.horizon), max=last)  # noqa: E731
+    qpos, qvel = start_state(env, refs, cfg.start_index)
+    td = env.reset(TensorDict(qpos=qpos, qvel=qvel, command=refs["command"][:, cfg.start_index],
+                              batch_size=[n]), set_state=True)
+    if hasattr(controller, "reset"):
+        controller.reset()
+    generator = torch.Generator().manual_seed(cfg.seed)
+    push_every = max(1, round(cfg.push_interval_s / env.control_dt))
+    states, mj_states, actions = [td["state"]], [td["mj_state"]], []
+    for k in tqdm(range(cfg.steps), desc="track", unit="step", disable=not progress):
+        t = cfg.start_index + k
+        td.set("reference", refs["state_noisy"][:, window_index(t)])
+        td.set("ref_action", refs["action"][:, t])
+        action = controller(td)
+        actions.append(action)
+        td = env.step(td.set("action", action))["next"]
+        if cfg.push_velocity > 0 and (k + 1) % push_every == 0:
+            kick = (torch.rand(n, 3, generator=generator, dtype=torch.float64) * 2 - 1
+                    ) * cfg.push_velocity
+            kick[:, 2] = 0.0
+            td.update(env.push(kick))
+        states.append(td["state"])
+        mj_states.append(td["mj_state"])
+    states, mj_states = torch.stack(states, 1), torch.stack(mj_states, 1)
+    span = slice(cfg.start_index + 1, cfg.start_index + cfg.steps + 1)
+    measured = _trajectories(env, states[:, 1:], mj_states[:, 1:])
+    reference = _trajectories(env, refs["state"][:, span], refs["mj_state"][:, span])
+    metrics = tracking_metrics(measured, reference, eps_fail, dt=env.control_dt)
+    t_sur = metrics["per_robot"]["T_sur"]
+    keep = torch.arange(cfg.steps + 1)[None] <= (t_sur[:, None] + cfg.failure_margin)
+    actions.append(actions[-1])
+    data = TensorDict(state=states, action=torch.stack(actions, 1), mj_state=mj_states,
+                      command=refs["command"][:, cfg.start_index:cfg.start_index + 1].expand(
+                          n, cfg.steps + 1, -1), batch_size=[n, cfg.steps + 1])
+    return {"metrics": metrics, "data": data, "valid": keep,
+            "joint_pos": measured.joint_pos, "ref_joint_pos": reference.joint_pos}
+
+
+def make_tracking_env(robot: str, num_envs: int, terrain: str = "flat", steps: int = 200,
+                      seed: int = 0) -> LeggedEnv:
+    """A LeggedEnv for tracking: no env terminations (eps_fail decides failure), no time-out
+    inside the run, commands held (the ppo row is given the references' commands)."""
+    from tkoop.envs import CommandConfig, LeggedEnvConfig, TerminationConfig
+
+    cfg = LeggedEnvConfig(max_episode_steps=steps + 10,
+                          commands=CommandConfig(resample_interval_s=None),
+                          termination=TerminationConfig(base_contact=False, max_tilt_deg=None,
+                                                        min_base_height=-np.inf))
+    return LeggedEnv(robot, num_envs=num_envs, terrain=terrain, seed=seed, config=cfg)
