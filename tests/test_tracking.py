@@ -53,3 +53,34 @@ def test_noise_and_pushes_make_tracking_harder() -> None:
         env.close()
     assert errors[0.0]["E_JrPE"] > 1e-3  # the noisy start shows
     assert errors[2.0]["E_RLVE"] > 2 * errors[0.0]["E_RLVE"]  # kicks of up to 2 m/s
+
+
+def test_mpc_policy_runs_as_a_collector_policy() -> None:
+    """TransformedEnv(LeggedEnv, ReferenceWindow) + KoopmanMPCPolicy inside a TorchRL Collector."""
+    from torchrl.collectors import Collector
+    from torchrl.envs import TransformedEnv
+    from torchrl.envs.utils import check_env_specs
+
+    from tkoop.control.policy import KoopmanMPCPolicy, as_policy_module
+    from tkoop.envs.reference import ReferenceWindow
+    from tkoop.models import KoopmanModel
+
+    refs = _references(noise=0.0, n=3, length=40)
+    base = make_tracking_env("go2", 3, steps=40)
+    env = TransformedEnv(base, ReferenceWindow(refs["state"], horizon=4, start_index=0))
+    check_env_specs(env)
+    torch.manual_seed(0)
+    model = KoopmanModel(35, 12, 48, hidden=16, blocks=1,
+                         state_mean=refs["state"].reshape(-1, 35).mean(0),
+                         state_std=refs["state"].reshape(-1, 35).std(0).clamp_min(1e-3))
+    policy = as_policy_module(KoopmanMPCPolicy(model, 4, torch.as_tensor(base.robot.u_min),
+                                               torch.as_tensor(base.robot.u_max), R=1e-2))
+    collector = Collector(env, policy, frames_per_batch=15, total_frames=15,
+                          auto_register_policy_transforms=False)
+    batch = next(iter(collector))
+    collector.shutdown()
+    assert batch.batch_size == torch.Size([3, 5])
+    low, high = torch.as_tensor(base.robot.u_min), torch.as_tensor(base.robot.u_max)
+    assert ((batch["action"] >= low - 1e-6) & (batch["action"] <= high + 1e-6)).all()
+    # the window moves with time: at step 2 it starts at reference index 3
+    torch.testing.assert_close(batch["reference"][:, 2, 0], refs["state"][:, 3])
