@@ -150,3 +150,35 @@ def test_mpc_policy_recovers_the_actions_behind_a_reachable_reference() -> None:
         module = as_policy_module(policy)
         td = module(TensorDict(state=x0, reference=torch.stack(ref, 1), batch_size=[3]))
         torch.testing.assert_close(td["action"], u_true[:, 0], atol=1e-4, rtol=0)
+
+
+class _LinearDelta(torch.nn.Module):
+    """x_bar+ = x_bar + G u with an identity normaliser (a stand-in delta model)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        from tkoop.models import StateNormalizer
+
+        self.normalizer = StateNormalizer(torch.zeros(2), torch.ones(2))
+        self.G = torch.tensor([[1.0], [0.5]])
+
+    def rollout_normalized(self, x0, actions):
+        out, x = [], x0
+        for h in range(actions.shape[1]):
+            x = x + actions[:, h] @ self.G.T
+            out.append(x)
+        return torch.stack(out, 1)
+
+
+def test_sampling_mpc_finds_the_input_behind_the_reference() -> None:
+    from tkoop.control.sampling import SamplingMPCPolicy
+
+    policy = SamplingMPCPolicy(_LinearDelta(), 3, torch.tensor([-1.0]), torch.tensor([1.0]),
+                               num_candidates=512, iterations=4, elites=32, R=0.0)
+    x0 = torch.zeros(2, 2)
+    u_star = torch.tensor([0.4, -0.7])
+    ref = torch.stack([(h + 1) * u_star[:, None] * torch.tensor([1.0, 0.5]) for h in range(3)], 1)
+    action = policy(x0, ref)
+    torch.testing.assert_close(action[:, 0], u_star, atol=0.05, rtol=0)
+    with pytest.raises(TkoopDataError, match="NaN"):
+        policy(torch.full((2, 2), float("nan")), ref)
