@@ -68,3 +68,25 @@ def test_koopman_recipe_trains_every_method(pipeline: pathlib.Path) -> None:
     for name in ("kstep.md", "kstep.csv", "kstep.png", "metrics.json"):
         assert (out / name).is_file()
     assert "| DKRL |" in (out / "kstep.md").read_text()
+
+
+def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
+    models = pipeline / "koopman" / "models"
+    if not models.is_dir():  # the koopman test trains them; run it first when alone
+        _run("koopman/train.py", f"dataset={pipeline}/data/initial",
+             f"out_dir={pipeline}/koopman", "train.epochs=1", "model.latent_dim=48",
+             "model.hidden=32", "model.nndm_hidden=32", "held_out=0.25", "logger.backend=",
+             f"hydra.run.dir={pipeline}/koopman/hydra")
+    out = pipeline / "tracking"
+    stdout = _run("tracking/track.py", f"references={pipeline}/data/references",
+                  f"models={models}", f"policy={pipeline}/ppo/policy.pt", f"out_dir={out}",
+                  "num_references=3", "protocols=[0.0,2.0]", "tracking.steps=12",
+                  "tracking.start_index=2", "tracking.horizon=4", "tracking.push_interval_s=0.1",
+                  "nndm.horizon=3", "nndm.num_candidates=8", f"hydra.run.dir={out}/hydra")
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert set(summary) >= {"incremental", "dkrl", "dkac", "dkuc", "nndm", "replay", "ppo"}
+    metrics = json.loads((out / "metrics.json").read_text())["rows"]
+    assert metrics["replay"]["0.0"]["T_sur"] <= 12
+    assert set(metrics["ppo"]) == {"0.0", "2.0"}
+    for name in ("table.md", "table.csv", "tracking.png"):
+        assert (out / name).is_file()

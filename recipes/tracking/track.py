@@ -1,0 +1,137 @@
+"""Tracks the noisy references R-hat with each method's controller; Table 8 / Figure 3.
+
+    python recipes/tracking/track.py                         # Flat-Go2, CPU scale
+    python recipes/tracking/track.py methods=[incremental] protocols=[0.0] num_references=16
+
+Writes ``table.md``, ``table.csv``, ``tracking.png`` and ``metrics.json`` to ``out_dir``:
+for every row (methods, then the reference rows ``replay`` and ``ppo``) and every push size,
+the seven tracking errors of Appendix E.4 and T_sur.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import time
+
+import hydra
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from tkoop.control.policy import KoopmanMPCPolicy  # noqa: E402
+from tkoop.control.sampling import SamplingMPCPolicy  # noqa: E402
+from tkoop.data import TrajectoryDataset  # noqa: E402
+from tkoop.methods import load_model  # noqa: E402
+from tkoop.metrics import METRICS  # noqa: E402
+from tkoop.rl import load_checkpoint  # noqa: E402
+from tkoop.rl.ppo import load_walking_policy  # noqa: E402
+from tkoop.robots import get_robot_spec  # noqa: E402
+from tkoop.tracking import (  # noqa: E402
+    TrackingConfig,
+    make_tracking_env,
+    mpc_controller,
+    ppo_controller,
+    references_tensor,
+    replay_controller,
+    track,
+)
+
+LABELS = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC", "dkuc": "DKUC",
+          "nndm": "NNDM", "replay": "replay (reference actions)", "ppo": "ppo (reference policy)"}
+
+
+def controller_for(row: str, cfg: DictConfig, env, models_dir: pathlib.Path):
+    u_min, u_max = torch.as_tensor(env.robot.u_min), torch.as_tensor(env.robot.u_max)
+    if row == "replay":
+        return replay_controller
+    if row == "ppo":
+        actor, _ = load_walking_policy(hydra.utils.to_absolute_path(cfg.policy))
+        return ppo_controller(actor)
+    model = load_model(load_checkpoint(models_dir / f"{row}.pt"))
+    if row == "nndm":
+        policy = SamplingMPCPolicy(model, cfg.nndm.horizon, u_min, u_max,
+                                   num_candidates=cfg.nndm.num_candidates,
+                                   iterations=cfg.nndm.iterations, Q=cfg.mpc.Q, R=cfg.mpc.R,
+                                   seed=int(cfg.tracking.seed))
+    else:
+        policy = KoopmanMPCPolicy(model, int(cfg.tracking.horizon), u_min, u_max, Q=cfg.mpc.Q,
+                                  R=cfg.mpc.R)
+    return mpc_controller(policy)
+
+
+@hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(int(cfg.threads))
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    out.mkdir(parents=True, exist_ok=True)
+    refs_ds = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.references))
+    spec = get_robot_spec(refs_ds.meta.robot)
+    eps_fail = cfg.eps_fail or spec.failure_threshold(refs_ds.meta.terrain)
+    ids = torch.arange(min(int(cfg.num_references), refs_ds.num_trajectories))
+    refs = references_tensor(refs_ds.trajectories(ids))
+    models_dir = pathlib.Path(hydra.utils.to_absolute_path(cfg.models))
+    results: dict = {}
+    example: dict = {}
+    for row in list(cfg.methods) + list(cfg.reference_rows):
+        for push in cfg.protocols:
+            start = time.perf_counter()
+            env = make_tracking_env(spec.name, len(ids), refs_ds.meta.terrain,
+                                    steps=int(cfg.tracking.steps), seed=int(cfg.tracking.seed))
+            controller = controller_for(row, cfg, env, models_dir)
+            track_cfg = TrackingConfig(**cfg.tracking, push_velocity=float(push))
+            out_row = track(env, controller, refs, track_cfg, eps_fail, progress=False)
+            env.close()
+            metrics = {k: v for k, v in out_row["metrics"].items() if k != "per_robot"}
+            metrics["seconds"] = time.perf_counter() - start
+            results.setdefault(row, {})[str(push)] = metrics
+            if float(push) == 0.0:
+                example[row] = (out_row["joint_pos"][0], out_row["ref_joint_pos"][0])
+            print(f"{row:12s} push {push}: T_sur {metrics['T_sur']:.1f}, E_JrPE "
+                  f"{metrics['E_JrPE']:.4f} ({metrics['seconds']:.0f} s)")
+    write_outputs(results, example, out, f"{cfg.suite} ({cfg.scale} scale, {len(ids)} refs)",
+                  eps_fail)
+    (out / "metrics.json").write_text(json.dumps({"suite": cfg.suite, "scale": cfg.scale,
+                                                  "eps_fail": eps_fail, "references": len(ids),
+                                                  "rows": results}, indent=1))
+    print(json.dumps({"out_dir": str(out), **{r: v["0.0"]["T_sur"] for r, v in results.items()
+                                               if "0.0" in v}}))
+
+
+def write_outputs(results: dict, example: dict, out: pathlib.Path, title: str,
+                  eps_fail: float) -> None:
+    header = ["row", "push [m/s]", *METRICS, "T_sur", "full-length share"]
+    rows = [[LABELS.get(r, r), push, *[m[k] for k in METRICS], m["T_sur"], m["full_length_rate"]]
+            for r, by_push in results.items() for push, m in by_push.items()]
+    with open(out / "table.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+    lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
+    lines += [f"| {r[0]} | {r[1]} | " + " | ".join(f"{v:.4f}" for v in r[2:-2])
+              + f" | {r[-2]:.1f} | {r[-1]:.2f} |" for r in rows]
+    (out / "table.md").write_text(f"Tracking of R-hat, {title}, eps_fail {eps_fail}\n\n"
+                                  + "\n".join(lines) + "\n")
+    joints = (1, 2, 7)  # FL thigh, FL calf, RL thigh on the quadrupeds
+    fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.2 * len(joints)), sharex=True)
+    for ax, j in zip(axes, joints):
+        first = next(iter(example.values()))
+        ax.plot(first[1][:, j].numpy(), "k--", lw=2, label="reference")
+        for row, (measured, _) in example.items():
+            ax.plot(measured[:, j].numpy(), lw=1, label=LABELS.get(row, row))
+        ax.set_ylabel(f"joint {j} [rad]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[-1].set_xlabel("control step (20 ms)")
+    fig.suptitle(f"Joint trajectories against the reference, {title}")
+    fig.tight_layout()
+    fig.savefig(out / "tracking.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
