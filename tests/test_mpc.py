@@ -182,3 +182,35 @@ def test_sampling_mpc_finds_the_input_behind_the_reference() -> None:
     torch.testing.assert_close(action[:, 0], u_star, atol=0.05, rtol=0)
     with pytest.raises(TkoopDataError, match="NaN"):
         policy(torch.full((2, 2), float("nan")), ref)
+
+
+def test_torch_backend_matches_clarabel_on_a_trained_model() -> None:
+    """A Koopman model after a few Adam steps of Eq. 6 on a nonlinear system, in float64."""
+    from tensordict import TensorDict
+
+    from tkoop.models import KoopmanModel
+    from tkoop.objectives import KoopmanKStepLoss
+
+    torch.manual_seed(0)
+    model = KoopmanModel(NX, M_IN, 16, hidden=16, blocks=1).double()
+    loss = KoopmanKStepLoss(model)
+    opt = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    g = torch.Generator().manual_seed(9)
+    u = torch.randn(32, 9, M_IN, generator=g, dtype=torch.float64)
+    x = [torch.randn(32, NX, generator=g, dtype=torch.float64)]
+    for t in range(8):  # x+ = tanh(x) * 0.9 + 0.3 u-mix: a mildly nonlinear plant
+        x.append(0.9 * torch.tanh(x[-1]) + 0.3 * u[:, t].repeat(1, 2)[:, :NX])
+    td = TensorDict(state=torch.stack(x, 1), action=u, batch_size=[32, 9])
+    for _ in range(30):
+        out = loss(td)
+        opt.zero_grad()
+        (out["loss_linear"] + out["loss_recon"]).backward()
+        opt.step()
+    A, B = (w.detach() for w in model.operators())
+    z0 = model.encode(td["state"][:4, 0]).detach()
+    x_ref = model.normalizer.normalize(td["state"][:4, 1:H + 1]).detach()
+    for box in (5.0, 0.2):
+        lo = -box * torch.ones(M_IN, dtype=torch.float64)
+        ours = solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=lo, u_max=-lo)
+        clarabel = solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=lo, u_max=-lo, backend="cvxpy")
+        assert (ours - clarabel).abs().max() <= 1e-4 * 2 * box
