@@ -35,7 +35,9 @@ def main(argv: list[str] | None = None) -> dict:
     env = make_env(env_cfg, num_envs=args.num_envs, seed=args.seed, resample_interval_s=None)
     result = evaluate_walking(actor, env, steps=args.steps, seed=args.seed)
     env.close()
-    result.update(checkpoint=args.checkpoint, frames=blob.get("frames"), robot=env_cfg["robot"],
+    path = pathlib.Path(args.checkpoint).resolve()
+    shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+    result.update(checkpoint=str(shown), frames=blob.get("frames"), robot=env_cfg["robot"],
                   terrain=env_cfg.get("terrain", "flat"))
     print(json.dumps(result))
     return result

@@ -1,0 +1,50 @@
+env:
+  robot: go2
+  terrain: flat
+  num_envs: 512
+  seed: 0
+  max_episode_steps: 1000
+  command:
+    lin_vel_x:
+    - -1.0
+    - 1.0
+    lin_vel_y:
+    - -0.5
+    - 0.5
+    heading_command: true
+    standing_fraction: 0.05
+    resample_interval_s: 10.0
+collector:
+  steps_per_env: 24
+  total_frames: 12000000
+policy:
+  hidden:
+  - 128
+  - 128
+  - 128
+  action_scale: 0.25
+  init_std: 1.0
+loss:
+  gamma: 0.99
+  lmbda: 0.95
+  clip_epsilon: 0.2
+  entropy_coeff: 0.01
+  critic_coeff: 1.0
+  epochs: 5
+  minibatches: 4
+  max_grad_norm: 1.0
+optim:
+  lr: 0.001
+  desired_kl: 0.01
+  lr_min: 1.0e-05
+  lr_max: 0.01
+logger:
+  backend: csv
+  project: tkoop
+  group: ppo-flat-go2
+  exp_name: ppo-flat-go2
+checkpoint:
+  dir: runs/ppo/flat-go2
+  interval: 10
+  resume: true
+threads: 2
