@@ -16,7 +16,6 @@ import time
 
 import numpy as np
 import torch
-from mujoco import rollout
 
 from tkoop.envs import LeggedEnv
 

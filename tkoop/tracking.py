@@ -111,7 +111,6 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
           cfg: TrackingConfig, eps_fail: float, progress: bool = True) -> dict:
     """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state)."""
     n, length = refs.batch_size
-    need = cfg.start_index + cfg.steps + cfg.horizon
     if n != env.num_envs:
         raise TkoopDataError(f"{n} references for {env.num_envs} robots: build the env with "
                              f"num_envs={n}")

@@ -12,7 +12,7 @@ dimension (shared/reference/torchrl.md), hence this ``ModelBasedEnvBase`` subcla
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.data import Bounded, Composite, Unbounded
