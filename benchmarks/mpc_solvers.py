@@ -9,7 +9,8 @@ cvxpylayers (default solver, and solver="MOREAU" when the moreau package is inst
 Clarabel are timed on at most ``--cvx-batch-cap`` problems of the batch (time per QP is
 what is compared). Deviation is max |u - u_clarabel| / (u_max - u_min) on the problems
 Clarabel solved. The torch backend's time is also set against its floating-point work:
-two (batch, Hm) x (Hm, Hm) products per ADMM iteration. Prints JSON last.
+one (batch, Hm) x (Hm, Hm) product per ADMM iteration (``torch_gflops`` counts only
+those, so it is a lower bound on the rate; the polish adds CG products). Prints JSON last.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def main() -> None:
             sol = mpc.solver.solve(q)
             torch_time = (time.perf_counter() - start) / batch
             d = q.shape[1]
-            flops = 2 * 2 * batch * d * d * sol.iterations  # two GEMMs per ADMM iteration
+            flops = 2 * batch * d * d * sol.iterations  # one GEMM (multiply-add) per iteration
             row = {"size": size, "n": n, "m": m, "batch": batch, "setup_s": setup,
                    "torch_s_per_qp": torch_time, "torch_iterations": sol.iterations,
                    "torch_gflops": flops / (torch_time * batch) / 1e9,

@@ -45,7 +45,7 @@ class BoxQP:
     def __init__(self, hessian: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, *,
                  rho: float | None = None, alpha: float = 1.6, eps_abs: float = 1e-7,
                  eps_rel: float = 1e-7, max_iter: int = 4000, kkt_tol: float = 1e-6,
-                 regularization: float = 0.0) -> None:
+                 regularization: float = 0.0, polish_rtol: float = 1e-10) -> None:
         d = hessian.shape[0]
         if hessian.shape != (d, d):
             raise TkoopConfigError(f"the Hessian must be square, got {tuple(hessian.shape)}")
@@ -70,7 +70,7 @@ class BoxQP:
         self.hessian, self.lower, self.upper = hessian, lower, upper
         self.rho = rho or math.sqrt(lam_min * lam_max)
         self.alpha, self.eps_abs, self.eps_rel = alpha, eps_abs, eps_rel
-        self.max_iter, self.kkt_tol = max_iter, kkt_tol
+        self.max_iter, self.kkt_tol, self.polish_rtol = max_iter, kkt_tol, polish_rtol
         eye = torch.eye(d, dtype=hessian.dtype, device=hessian.device)
         self.inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian + self.rho * eye))
         self.diag = torch.diagonal(hessian).clone()
@@ -94,11 +94,12 @@ class BoxQP:
         z = (torch.zeros_like(q) if warm_start is None else warm_start.clone()).clamp(lo, hi)
         w = torch.zeros_like(q) if dual is None else dual.clone()
         iterations = 0
+        rho_inv, q_inv = rho * inv, -(q @ inv)  # x = (H + rho I)^-1 (rho (z - w) - q)
         for iterations in range(1, self.max_iter + 1):
-            x = (rho * (z - w) - q) @ inv
-            x_hat = alpha * x + (1 - alpha) * z
-            z_new = (x_hat + w).clamp(lo, hi)
-            w = w + x_hat - z_new
+            x = torch.addmm(q_inv, z - w, rho_inv)
+            x_hat = torch.lerp(z, x, alpha)  # alpha x + (1 - alpha) z
+            z_new = torch.clamp(x_hat + w, lo, hi)
+            w.add_(x_hat).sub_(z_new)
             if iterations % 10 == 0 or iterations == self.max_iter:
                 primal = (x - z_new).abs().amax(-1)
                 dual_res = rho * (z_new - z).abs().amax(-1)
@@ -141,14 +142,18 @@ class BoxQP:
         fixed = lower_active | upper_active
         x_fixed = torch.where(lower_active, lower, torch.where(upper_active, upper,
                                                                torch.zeros_like(z)))
-        x = x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian)
+        x = x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian,
+                                   x0=torch.where(fixed, torch.zeros_like(z), z),
+                                   rtol=self.polish_rtol)
         better = self.kkt_residual(x, q, lower, upper) <= self.kkt_residual(z, q, lower, upper)
         return torch.where(better[:, None], x, z), better
 
 
 def masked_solve(hessian: torch.Tensor, free: torch.Tensor, rhs: torch.Tensor,
-                 iterations: int | None = None) -> torch.Tensor:
-    """Solves H_FF w_F = rhs_F per row (w = 0 off F) by Jacobi-preconditioned CG."""
+                 iterations: int | None = None, x0: torch.Tensor | None = None,
+                 rtol: float = 1e-13) -> torch.Tensor:
+    """Solves H_FF w_F = rhs_F per row (w = 0 off F) by Jacobi-preconditioned CG, from
+    ``x0`` when given (the polish starts from the ADMM point: fewer iterations)."""
     free = free.to(rhs.dtype)
     b = free * rhs
 
@@ -156,14 +161,14 @@ def masked_solve(hessian: torch.Tensor, free: torch.Tensor, rhs: torch.Tensor,
         return free * ((free * p) @ hessian) + (1 - free) * p
 
     precond = free * torch.diagonal(hessian) + (1 - free)
-    x = torch.zeros_like(b)
-    r = b.clone()
+    x = torch.zeros_like(b) if x0 is None else free * x0
+    r = b - apply(x)
     s = r / precond
     p = s.clone()
     rs = (r * s).sum(-1, keepdim=True)
     b_norm = b.norm(dim=-1, keepdim=True).clamp_min(1e-300)
     for _ in range(iterations or 4 * rhs.shape[-1]):
-        if bool((r.norm(dim=-1, keepdim=True) <= 1e-13 * b_norm).all()):
+        if bool((r.norm(dim=-1, keepdim=True) <= rtol * b_norm).all()):
             break
         Ap = apply(p)
         step = rs / (p * Ap).sum(-1, keepdim=True).clamp_min(1e-300)
