@@ -34,9 +34,9 @@ class BoxQPSolution:
 
     @property
     def solved(self) -> torch.Tensor:
-        return self.kkt_residual <= self._tol
+        return self.kkt_residual <= self.kkt_tol
 
-    _tol: float = 1e-6
+    kkt_tol: float = 1e-6  # the solver's acceptance threshold
 
 
 class BoxQP:
@@ -114,7 +114,7 @@ class BoxQP:
         U, polished = self._polish(z, w, q, lo, hi)
         return BoxQPSolution(U=U, dual=w, iterations=iterations, primal_residual=primal,
                              kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
-                             _tol=self.kkt_tol)
+                             kkt_tol=self.kkt_tol)
 
     def kkt_residual(self, U: torch.Tensor, q: torch.Tensor, lower: torch.Tensor | None = None,
                      upper: torch.Tensor | None = None) -> torch.Tensor:

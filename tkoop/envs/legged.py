@@ -237,7 +237,8 @@ class LeggedEnv(EnvBase):
                                  base_t[:, 9 + j:], self._last_action - self._q0], -1)
         self._cache = dict(lin_vel_b=base_t[:, 0:3], ang_vel_b=base_t[:, 3:6],
                            gravity_b=base_t[:, 6:9], joint_pos=base_t[:, 9:9 + j],
-                           joint_vel=base_t[:, 9 + j:], base_z=state[:, 2 * j])
+                           joint_vel=base_t[:, 9 + j:], base_z=state[:, 2 * j],
+                           up_z=rot[:, 2, 2])  # world z of the base z-axis = cos(tilt)
         if sensordata is not None:
             self._cache["torque"] = torch.from_numpy(
                 sensordata[:, -1, self._force_adr].astype(np.float32)).to(self.device)
@@ -386,17 +387,11 @@ class LeggedEnv(EnvBase):
         t, c = self.cfg.termination, self._cache
         min_height = self.spec.fall_height if t.min_base_height is None else t.min_base_height
         fallen = c["base_z"] < min_height
-        if t.max_tilt_deg is not None:  # g_b,z = -cos(tilt)
-            fallen |= -self._phys_rot_z() > -math.cos(math.radians(t.max_tilt_deg))
+        if t.max_tilt_deg is not None:
+            fallen |= c["up_z"] < math.cos(math.radians(t.max_tilt_deg))
         if t.base_contact:
             fallen |= c["base_contact"]
         return fallen
-
-    def _phys_rot_z(self) -> np.ndarray:
-        """World z of the base z-axis, R_22 = 1 - 2 (x^2 + y^2) for unit quaternions."""
-        quat = self._phys[:, self._qpos][:, 3:7]
-        quat = quat / np.linalg.norm(quat, axis=-1, keepdims=True)
-        return 1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
 
     def _advance_commands(self) -> None:
         self._steps_to_resample -= 1
