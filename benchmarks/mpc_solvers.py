@@ -9,8 +9,9 @@ cvxpylayers (default solver, and solver="MOREAU" when the moreau package is inst
 Clarabel are timed on at most ``--cvx-batch-cap`` problems of the batch (time per QP is
 what is compared). Deviation is max |u - u_clarabel| / (u_max - u_min) on the problems
 Clarabel solved. The torch backend's time is also set against its floating-point work:
-one (batch, Hm) x (Hm, Hm) product per ADMM iteration (``torch_gflops`` counts only
-those, so it is a lower bound on the rate; the polish adds CG products). Prints JSON last.
+one (batch, Hm) x (Hm, Hm) float32 product per ADMM iteration (``torch_gflops`` counts only
+those, so it is a lower bound on the rate; the float64 polish adds masked CG products).
+Prints JSON last.
 """
 
 from __future__ import annotations

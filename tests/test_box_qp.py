@@ -32,8 +32,15 @@ def _clarabel(mpc, z0, x_ref, lower, upper):
     return torch.stack(out)
 
 
+# default: float32 ADMM + float64 polish; full float64; a float32 phase cut short so that
+# every row goes through the float64 fallback
+SOLVER_MODES = {"mixed": {}, "float64": {"mixed_precision": False},
+                "fallback": {"fast_iter": 20, "check_every": 20}}
+
+
+@pytest.mark.parametrize("mode", SOLVER_MODES)
 @pytest.mark.parametrize("box", [10.0, 0.3])  # constraints inactive / active
-def test_box_qp_matches_clarabel(box: float) -> None:
+def test_box_qp_matches_clarabel(box: float, mode: str) -> None:
     n, m, nx, H, N = 12, 3, 5, 6, 8
     A, B = _stable_system(n, m, 0)
     mpc = condense(A, B, H, nx, Q=torch.ones(nx), R=1e-2 * torch.ones(m), F=2 * torch.ones(nx))
@@ -42,8 +49,10 @@ def test_box_qp_matches_clarabel(box: float) -> None:
     x_ref = torch.randn(N, H, nx, generator=g, dtype=torch.float64)
     lower = torch.full((H * m,), -box, dtype=torch.float64)
     upper = torch.full((H * m,), box, dtype=torch.float64)
-    solver = BoxQP(mpc.hessian, lower, upper)
+    solver = BoxQP(mpc.hessian, lower, upper, **SOLVER_MODES[mode])
     sol = solver.solve(mpc.linear_term(z0, x_ref))
+    if mode == "fallback":
+        assert sol.iterations > 20  # the float64 phase ran
     reference = _clarabel(mpc, z0, x_ref, lower, upper)
     assert (sol.U - reference).abs().max() <= 1e-4 * 2 * box
     ours, theirs = mpc.cost(sol.U, z0, x_ref), mpc.cost(reference, z0, x_ref)

@@ -47,9 +47,12 @@ def test_torch_gradients_match_finite_differences_and_cvxpylayers() -> None:
     weights = torch.linspace(0.5, 1.5, 2 * H * M_IN, dtype=torch.float64).reshape(2, H, M_IN)
     q_diag = WEIGHTS["Q"].clone().requires_grad_(True)
 
+    # central differences at eps 1e-6 need U to ~1e-12: a tighter polish than control needs
+    tight = {"polish_rtol": 1e-13, "kkt_tol": 1e-10}
+
     def objective(z, r, qd, backend="torch"):
         U = solve_mpc(A, B, z, r, Q=qd, R=WEIGHTS["R"], F=WEIGHTS["F"], u_min=lo, u_max=hi,
-                      backend=backend)
+                      backend=backend, **(tight if backend == "torch" else {}))
         return (U * weights).sum()
 
     z = z0.clone().requires_grad_(True)
@@ -77,8 +80,11 @@ def test_warm_start_reuses_the_factorisation() -> None:
     lo, hi = -torch.ones(M_IN, dtype=torch.float64), torch.ones(M_IN, dtype=torch.float64)
     mpc = LinearMPC(A, B, NX, H, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], lo, hi)
     cold = mpc.solve(z0, x_ref)
+    cold_iterations = mpc.solver.last_iterations
     warm = mpc.solve(z0, x_ref, warm_start=cold)
-    torch.testing.assert_close(warm, cold, atol=1e-8, rtol=0)
+    # both meet the KKT conditions to kkt_tol = 1e-6, so they agree to ~1e-6 (range 2)
+    torch.testing.assert_close(warm, cold, atol=1e-5, rtol=0)
+    assert mpc.solver.last_iterations < cold_iterations
     assert LinearMPC.shift(cold)[:, :-1].equal(cold[:, 1:])
 
 

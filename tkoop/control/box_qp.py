@@ -6,11 +6,14 @@
 
 ADMM in OSQP's form (constraint matrix I, over-relaxation alpha = 1.6, step
 rho = sqrt(lambda_min lambda_max) of the Hessian), with (H + rho I)^{-1} computed once per
-model, so one iteration is one (N, d) x (d, d) product. It stops on OSQP's primal and dual
-residuals, then *polishes*: with the active set read from the ADMM duals it solves the
-reduced equality-constrained problem by batched preconditioned conjugate gradients and
-keeps the polished point where it satisfies the KKT conditions (feasible, zero gradient on
-free entries, gradient pointing outward on active ones) to ``kkt_tol``.
+model, so one iteration is one (N, d) x (d, d) product. The iterations run in float32 (half
+the memory traffic of float64, twice the GEMM rate) and, as soon as a row's active set has
+settled, the row is *polished* in float64: the reduced equality-constrained problem on the
+free set is solved by batched preconditioned conjugate gradients, and the polished point is
+kept where it satisfies the KKT conditions (feasible, zero gradient on free entries,
+gradient pointing outward on active ones) to ``kkt_tol``. The KKT test is the acceptance
+criterion, so float32 never decides the answer: rows it cannot settle continue in float64
+with OSQP's primal/dual residual stop and the dual-based polish.
 """
 
 from __future__ import annotations
@@ -45,7 +48,9 @@ class BoxQP:
     def __init__(self, hessian: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, *,
                  rho: float | None = None, alpha: float = 1.6, eps_abs: float = 1e-7,
                  eps_rel: float = 1e-7, max_iter: int = 4000, kkt_tol: float = 1e-6,
-                 regularization: float = 0.0, polish_rtol: float = 1e-10) -> None:
+                 regularization: float = 0.0, polish_rtol: float = 1e-6,
+                 mixed_precision: bool = True, fast_iter: int = 1000, check_every: int = 20
+                 ) -> None:
         d = hessian.shape[0]
         if hessian.shape != (d, d):
             raise TkoopConfigError(f"the Hessian must be square, got {tuple(hessian.shape)}")
@@ -73,6 +78,10 @@ class BoxQP:
         self.max_iter, self.kkt_tol, self.polish_rtol = max_iter, kkt_tol, polish_rtol
         eye = torch.eye(d, dtype=hessian.dtype, device=hessian.device)
         self.inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian + self.rho * eye))
+        wide = hessian.dtype == torch.float64
+        self.working_dtype = torch.float32 if (mixed_precision and wide) else hessian.dtype
+        self.fast_iter, self.check_every = fast_iter, check_every
+        self.last_iterations = 0  # ADMM iterations of the last solve (both phases)
         self.diag = torch.diagonal(hessian).clone()
         self.condition_number = lam_max / lam_min
 
@@ -81,7 +90,15 @@ class BoxQP:
               dual: torch.Tensor | None = None, lower: torch.Tensor | None = None,
               upper: torch.Tensor | None = None) -> BoxQPSolution:
         """Solves the N problems with linear terms ``q`` (N, d); ``lower``/``upper`` (N, d)
-        replace the solver's shared bounds for this call (e.g. DKAC's virtual inputs)."""
+        replace the solver's shared bounds for this call (e.g. DKAC's virtual inputs).
+
+        Two phases. (1) ADMM in ``working_dtype`` (float32 when the problem is float64 and
+        ``mixed_precision``): every ``check_every`` iterations the active set (z at a bound)
+        is read, and where it has not changed since the last check (or since the warm start)
+        the rows are polished in full precision (:meth:`_polish_active`); rows whose polished
+        point meets the KKT conditions to ``kkt_tol`` are done. (2) Rows still open after ``fast_iter`` iterations continue in
+        full precision with OSQP's residual stop and the CG polish (the former path).
+        """
         if q.ndim != 2 or q.shape[1] != self.hessian.shape[0]:
             raise TkoopConfigError(f"q must be (N, {self.hessian.shape[0]}), got {tuple(q.shape)}")
         if not torch.isfinite(q).all():
@@ -90,17 +107,76 @@ class BoxQP:
         hi = self.upper if upper is None else upper
         if lower is not None and (lo > hi).any():
             raise TkoopConfigError("lower > upper in the per-call bounds: the box is empty")
-        H, inv, rho, alpha = self.hessian, self.inverse, self.rho, self.alpha
         z = (torch.zeros_like(q) if warm_start is None else warm_start.clone()).clamp(lo, hi)
         w = torch.zeros_like(q) if dual is None else dual.clone()
+        U, done, z, w, iterations = self._fast_phase(q, z, w, lo, hi, warm_start is not None)
+        polished = done.clone()
+        if not bool(done.all()):
+            rows = (~done).nonzero().squeeze(-1)
+            row_lo = lo if lo.ndim == 1 else lo[rows]
+            row_hi = hi if hi.ndim == 1 else hi[rows]
+            z_r, w_r, extra = self._admm(q[rows], z[rows], w[rows], row_lo, row_hi,
+                                         self.hessian.dtype, self.max_iter)
+            U_r, pol_r = self._polish(z_r, w_r, q[rows], row_lo, row_hi)
+            U, z, w = U.index_copy(0, rows, U_r), z.index_copy(0, rows, z_r), \
+                w.index_copy(0, rows, w_r)
+            polished = polished.index_copy(0, rows, pol_r)
+            iterations += extra
+        x = torch.addmm(-(q @ self.inverse), z - w, self.rho * self.inverse)
+        self.last_iterations = iterations
+        return BoxQPSolution(U=U, dual=w, iterations=iterations,
+                             primal_residual=(x - z).abs().amax(-1),
+                             kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
+                             kkt_tol=self.kkt_tol)
+
+    def _fast_phase(self, q, z, w, lo, hi, warm: bool):
+        """ADMM in the working precision with exact polishes of settled active sets."""
+        n, dt = q.shape[0], self.working_dtype
+        U = z.clone()
+        done = torch.zeros(n, dtype=torch.bool, device=q.device)
+        if self.fast_iter <= 0:
+            return U, done, z, w, 0
+        inv, rho, alpha = self.inverse.to(dt), self.rho, self.alpha
+        lo_w, hi_w = lo.to(dt), hi.to(dt)
+        z_w, w_w = z.to(dt), w.to(dt)
+        rho_inv, q_inv = rho * inv, -(q.to(dt) @ inv)  # x = (H + rho I)^-1 (rho (z - w) - q)
+        previous = (z_w <= lo_w, z_w >= hi_w) if warm else None
         iterations = 0
-        rho_inv, q_inv = rho * inv, -(q @ inv)  # x = (H + rho I)^-1 (rho (z - w) - q)
-        for iterations in range(1, self.max_iter + 1):
+        for iterations in range(1, self.fast_iter + 1):
+            x = torch.addmm(q_inv, z_w - w_w, rho_inv)
+            x_hat = torch.lerp(z_w, x, alpha)  # alpha x + (1 - alpha) z
+            z_w = torch.clamp(x_hat + w_w, lo_w, hi_w)
+            w_w.add_(x_hat).sub_(z_w)
+            if iterations % self.check_every:
+                continue
+            at_low, at_up = z_w <= lo_w, z_w >= hi_w
+            if previous is not None:
+                settled = ~done & (at_low == previous[0]).all(-1) & (at_up == previous[1]).all(-1)
+                rows = settled.nonzero().squeeze(-1)
+                if rows.numel():
+                    row_lo = lo if lo.ndim == 1 else lo[rows]
+                    row_hi = hi if hi.ndim == 1 else hi[rows]
+                    U_r = self._polish_active(at_low[rows], at_up[rows], z_w[rows].to(q.dtype),
+                                              q[rows], row_lo, row_hi)
+                    ok = self.kkt_residual(U_r, q[rows], row_lo, row_hi) <= self.kkt_tol
+                    U[rows[ok]] = U_r[ok]
+                    done[rows[ok]] = True
+                    if bool(done.all()):
+                        break
+            previous = (at_low, at_up)
+        return U, done, z_w.to(q.dtype), w_w.to(q.dtype), iterations
+
+    def _admm(self, q, z, w, lo, hi, dtype, max_iter):
+        """OSQP's ADMM with its primal/dual residual stop (the full-precision phase)."""
+        H, inv, rho, alpha = self.hessian.to(dtype), self.inverse.to(dtype), self.rho, self.alpha
+        rho_inv, q_inv = rho * inv, -(q @ inv)
+        iterations = 0
+        for iterations in range(1, max_iter + 1):
             x = torch.addmm(q_inv, z - w, rho_inv)
-            x_hat = torch.lerp(z, x, alpha)  # alpha x + (1 - alpha) z
+            x_hat = torch.lerp(z, x, alpha)
             z_new = torch.clamp(x_hat + w, lo, hi)
             w.add_(x_hat).sub_(z_new)
-            if iterations % 10 == 0 or iterations == self.max_iter:
+            if iterations % 10 == 0 or iterations == max_iter:
                 primal = (x - z_new).abs().amax(-1)
                 dual_res = rho * (z_new - z).abs().amax(-1)
                 scale = torch.maximum(x.abs().amax(-1), z_new.abs().amax(-1))
@@ -110,11 +186,7 @@ class BoxQP:
                     z = z_new
                     break
             z = z_new
-        primal = (x - z).abs().amax(-1)
-        U, polished = self._polish(z, w, q, lo, hi)
-        return BoxQPSolution(U=U, dual=w, iterations=iterations, primal_residual=primal,
-                             kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
-                             kkt_tol=self.kkt_tol)
+        return z, w, iterations
 
     def kkt_residual(self, U: torch.Tensor, q: torch.Tensor, lower: torch.Tensor | None = None,
                      upper: torch.Tensor | None = None) -> torch.Tensor:
@@ -135,18 +207,22 @@ class BoxQP:
 
     def _polish(self, z: torch.Tensor, w: torch.Tensor, q: torch.Tensor, lower: torch.Tensor,
                 upper: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Exact solve on the free set of the ADMM solution by preconditioned CG."""
+        """Polish with the active set read from the ADMM duals y = rho w (OSQP's rule)."""
         y = self.rho * w  # y < 0: lower bound active, y > 0: upper bound active
         tol = 1e-9 * (1.0 + y.abs().amax(-1, keepdim=True))
-        lower_active, upper_active = y < -tol, y > tol
-        fixed = lower_active | upper_active
-        x_fixed = torch.where(lower_active, lower, torch.where(upper_active, upper,
-                                                               torch.zeros_like(z)))
-        x = x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian,
-                                   x0=torch.where(fixed, torch.zeros_like(z), z),
-                                   rtol=self.polish_rtol)
+        x = self._polish_active(y < -tol, y > tol, z, q, lower, upper)
         better = self.kkt_residual(x, q, lower, upper) <= self.kkt_residual(z, q, lower, upper)
         return torch.where(better[:, None], x, z), better
+
+    def _polish_active(self, at_low: torch.Tensor, at_up: torch.Tensor, z: torch.Tensor,
+                       q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
+        """Exact solve on the free set F of a given active set (entries fixed at their
+        bounds), H_FF U_F = -(q + H b)_F, by preconditioned CG from ``z``."""
+        fixed = at_low | at_up
+        x_fixed = torch.where(at_low, lower, torch.where(at_up, upper, torch.zeros_like(z)))
+        return x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian,
+                                      x0=torch.where(fixed, torch.zeros_like(z), z),
+                                      rtol=self.polish_rtol)
 
 
 def masked_solve(hessian: torch.Tensor, free: torch.Tensor, rhs: torch.Tensor,
