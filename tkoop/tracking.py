@@ -94,6 +94,24 @@ def mpc_controller(policy) -> Callable[[TensorDict], torch.Tensor]:
     return act
 
 
+def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
+                     u_max: torch.Tensor, horizon: int, Q: float, R: float,
+                     nndm: dict | None = None, seed: int = 0) -> Callable:
+    """The MPC of a trained model: Eq. 5 for the Koopman models (DKAC through its virtual
+    input, DKRL per cluster), sampling MPC for NNDM (``nndm``: num_candidates, horizon,
+    iterations)."""
+    from tkoop.control.policy import KoopmanMPCPolicy
+    from tkoop.control.sampling import SamplingMPCPolicy
+
+    if method == "nndm":
+        nndm = dict(nndm or {})
+        policy = SamplingMPCPolicy(model, int(nndm.pop("horizon", 8)), u_min, u_max, Q=Q, R=R,
+                                   seed=seed, **nndm)
+    else:
+        policy = KoopmanMPCPolicy(model, horizon, u_min, u_max, Q=Q, R=R)
+    return mpc_controller(policy)
+
+
 def replay_controller(td: TensorDict) -> torch.Tensor:
     return td["ref_action"]
 

@@ -117,7 +117,7 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
             optimizer.step()
             scheduler.step()
             for key, val in out.items():
-                sums[key] = sums.get(key, 0.0) + float(val)
+                sums[key] = sums.get(key, 0.0) + float(val.detach())
             sums["loss"] = sums.get("loss", 0.0) + value
         row = {k: v / per_epoch for k, v in sums.items()}
         row.update(epoch=epoch + 1, lr=scheduler.get_last_lr()[0])

@@ -10,22 +10,17 @@ file to retrain), so an interrupted run picks up at the method it was training.
 
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import time
 
 import hydra
-import matplotlib
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers import get_logger
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from torchrl.record.loggers import get_logger  # noqa: E402
-
-from tkoop.data import TrajectoryDataset  # noqa: E402
-from tkoop.methods import (  # noqa: E402
+from tkoop.data import TrajectoryDataset
+from tkoop.methods import (
     MethodConfig,
     build_loss,
     build_model,
@@ -33,9 +28,10 @@ from tkoop.methods import (  # noqa: E402
     load_model,
     model_payload,
 )
-from tkoop.metrics import kstep_prediction_error  # noqa: E402
-from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
-from tkoop.training import TrainConfig, train_world_model  # noqa: E402
+from tkoop.metrics import kstep_prediction_error
+from tkoop.reporting import plot_kstep, write_kstep_table
+from tkoop.rl import load_checkpoint, save_checkpoint
+from tkoop.training import TrainConfig, train_world_model
 
 NAMES = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC",
          "dkuc": "DKUC", "nndm": "NNDM"}
@@ -99,29 +95,10 @@ def main(cfg: DictConfig) -> None:
 
 def write_tables(results: dict, ks: list[int], out: pathlib.Path, title: str) -> None:
     """kstep.md / kstep.csv (one row per method) and kstep.png (E_pre against k)."""
-    header = ["method"] + [f"E_pre({k})" for k in ks]
-    rows = [[NAMES.get(m, m)] + [s["E_pre"][str(k)] for k in ks] for m, s in results.items()]
-    with open(out / "kstep.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        writer.writerows(rows)
-    lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
-    lines += [f"| {r[0]} | " + " | ".join(f"{v:.4f}" for v in r[1:]) + " |" for r in rows]
-    (out / "kstep.md").write_text(f"k-step prediction error, held-out D(0), {title}\n\n"
-                                  + "\n".join(lines) + "\n")
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    for method, summary in results.items():
-        ax.plot(ks, [summary["E_pre"][str(k)] for k in ks], marker="o",
-                label=NAMES.get(method, method))
-    ax.set_xlabel("prediction horizon k [steps of 20 ms]")
-    ax.set_ylabel("E_pre(k) (normalised state)")
-    ax.set_yscale("log")
-    ax.set_title(f"k-step prediction error, {title}")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "kstep.png", dpi=130)
-    plt.close(fig)
+    epre = {m: s["E_pre"] for m, s in results.items()}
+    write_kstep_table(epre, ks, out / "kstep", f"k-step prediction error, held-out D(0), "
+                      f"{title}", NAMES)
+    plot_kstep(epre, ks, out / "kstep.png", f"k-step prediction error, {title}", NAMES)
 
 
 if __name__ == "__main__":

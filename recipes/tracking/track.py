@@ -10,31 +10,24 @@ the seven tracking errors of Appendix E.4 and T_sur.
 
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import time
 
 import hydra
-import matplotlib
+import torch
+from omegaconf import DictConfig
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-from omegaconf import DictConfig  # noqa: E402
-
-from tkoop.control.policy import KoopmanMPCPolicy  # noqa: E402
-from tkoop.control.sampling import SamplingMPCPolicy  # noqa: E402
-from tkoop.data import TrajectoryDataset  # noqa: E402
-from tkoop.methods import load_model  # noqa: E402
-from tkoop.metrics import METRICS  # noqa: E402
-from tkoop.rl import load_checkpoint  # noqa: E402
-from tkoop.rl.ppo import load_walking_policy  # noqa: E402
-from tkoop.robots import get_robot_spec  # noqa: E402
-from tkoop.tracking import (  # noqa: E402
+from tkoop.data import TrajectoryDataset
+from tkoop.methods import load_model
+from tkoop.reporting import plot_joint_tracking, write_tracking_table
+from tkoop.rl import load_checkpoint
+from tkoop.rl.ppo import load_walking_policy
+from tkoop.robots import get_robot_spec
+from tkoop.tracking import (
     TrackingConfig,
     make_tracking_env,
-    mpc_controller,
+    model_controller,
     ppo_controller,
     references_tensor,
     replay_controller,
@@ -46,22 +39,16 @@ LABELS = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC", "dkuc": "D
 
 
 def controller_for(row: str, cfg: DictConfig, env, models_dir: pathlib.Path):
-    u_min, u_max = torch.as_tensor(env.robot.u_min), torch.as_tensor(env.robot.u_max)
     if row == "replay":
         return replay_controller
     if row == "ppo":
         actor, _ = load_walking_policy(hydra.utils.to_absolute_path(cfg.policy))
         return ppo_controller(actor)
     model = load_model(load_checkpoint(models_dir / f"{row}.pt"))
-    if row == "nndm":
-        policy = SamplingMPCPolicy(model, cfg.nndm.horizon, u_min, u_max,
-                                   num_candidates=cfg.nndm.num_candidates,
-                                   iterations=cfg.nndm.iterations, Q=cfg.mpc.Q, R=cfg.mpc.R,
-                                   seed=int(cfg.tracking.seed))
-    else:
-        policy = KoopmanMPCPolicy(model, int(cfg.tracking.horizon), u_min, u_max, Q=cfg.mpc.Q,
-                                  R=cfg.mpc.R)
-    return mpc_controller(policy)
+    return model_controller(row, model, torch.as_tensor(env.robot.u_min),
+                            torch.as_tensor(env.robot.u_max), int(cfg.tracking.horizon),
+                            Q=cfg.mpc.Q, R=cfg.mpc.R, nndm=dict(cfg.nndm),
+                            seed=int(cfg.tracking.seed))
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
@@ -104,33 +91,9 @@ def main(cfg: DictConfig) -> None:
 
 def write_outputs(results: dict, example: dict, out: pathlib.Path, title: str,
                   eps_fail: float) -> None:
-    header = ["row", "push [m/s]", *METRICS, "T_sur", "full-length share"]
-    rows = [[LABELS.get(r, r), push, *[m[k] for k in METRICS], m["T_sur"], m["full_length_rate"]]
-            for r, by_push in results.items() for push, m in by_push.items()]
-    with open(out / "table.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        writer.writerows(rows)
-    lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
-    lines += [f"| {r[0]} | {r[1]} | " + " | ".join(f"{v:.4f}" for v in r[2:-2])
-              + f" | {r[-2]:.1f} | {r[-1]:.2f} |" for r in rows]
-    (out / "table.md").write_text(f"Tracking of R-hat, {title}, eps_fail {eps_fail}\n\n"
-                                  + "\n".join(lines) + "\n")
-    joints = (1, 2, 7)  # FL thigh, FL calf, RL thigh on the quadrupeds
-    fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.2 * len(joints)), sharex=True)
-    for ax, j in zip(axes, joints):
-        first = next(iter(example.values()))
-        ax.plot(first[1][:, j].numpy(), "k--", lw=2, label="reference")
-        for row, (measured, _) in example.items():
-            ax.plot(measured[:, j].numpy(), lw=1, label=LABELS.get(row, row))
-        ax.set_ylabel(f"joint {j} [rad]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=4)
-    axes[-1].set_xlabel("control step (20 ms)")
-    fig.suptitle(f"Joint trajectories against the reference, {title}")
-    fig.tight_layout()
-    fig.savefig(out / "tracking.png", dpi=120)
-    plt.close(fig)
+    write_tracking_table(results, out / "table", f"Tracking of R-hat, {title}, eps_fail "
+                         f"{eps_fail}", LABELS)
+    plot_joint_tracking(example, out / "tracking.png", title, labels=LABELS)
 
 
 if __name__ == "__main__":

@@ -212,6 +212,23 @@ class TrajectoryDataset:
         self.meta.state_mean = self.meta.state_std = None  # stale; see update_statistics
         self._commit()
 
+    def truncate(self, num_steps: int) -> None:
+        """Drops the chunks appended after the first ``num_steps`` rows (a chunk boundary):
+        the roll-back that lets an interrupted Algorithm 1 iteration append its D_incre again
+        without duplicating it."""
+        if num_steps == self.meta.num_steps:
+            return
+        starts = [c["start"] for c in self.meta.chunks] + [self.meta.num_steps]
+        if num_steps not in starts or num_steps > self.meta.num_steps:
+            raise TkoopDataError(f"cannot truncate {self.path} to {num_steps} rows: not a chunk "
+                                 f"boundary of its {self.meta.num_steps} rows")
+        self.meta.chunks = [c for c in self.meta.chunks if c["stop"] <= num_steps]
+        self.meta.num_steps = num_steps
+        ids = self._rows[:num_steps].get("traj_id")
+        self.meta.num_trajectories = int(torch.unique(ids).numel()) if num_steps else 0
+        self.meta.state_mean = self.meta.state_std = None
+        self._commit()
+
     def update_statistics(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-dimension mean and std of ``"state"`` over all rows (Section 4.1)."""
         state = self.rows.get("state").double()
@@ -252,16 +269,8 @@ class TrajectoryDataset:
 
         ``traj_ids`` restricts the replay to those trajectories (a copy of their rows, e.g.
         the training split); by default the buffer reads the memory map itself."""
-        rows = self.rows
-        if traj_ids is not None:
-            rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
-        if rows.shape[0] == 0:
-            raise TkoopDataError(f"no rows to replay in {self.path}")
-        sampler = SliceSampler(slice_len=slice_len, traj_key="traj_id", strict_length=True,
-                               output_layout="batch_time", cache_values=True)
-        return TensorDictReplayBuffer(storage=TensorStorage(rows, max_size=rows.shape[0]),
-                                      sampler=sampler, batch_size=batch_size * slice_len,
-                                      generator=generator)
+        return slice_replay_buffer(self.rows, slice_len, batch_size, generator, traj_ids,
+                                   name=str(self.path))
 
     def split_ids(self, held_out: float, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
         """(train ids, held-out ids): a seeded random split of the trajectory ids."""
@@ -273,3 +282,59 @@ class TrajectoryDataset:
     def describe(self) -> dict[str, Any]:
         return {"path": str(self.path), "kind": self.meta.kind, "robot": self.meta.robot,
                 "steps": len(self), "trajectories": self.num_trajectories}
+
+
+def slice_replay_buffer(rows: TensorDict, slice_len: int, batch_size: int,
+                        generator: torch.Generator | None = None,
+                        traj_ids: torch.Tensor | None = None,
+                        name: str = "the rows") -> TensorDictReplayBuffer:
+    """:meth:`TrajectoryDataset.replay_buffer` over any step rows with ``"traj_id"``."""
+    if traj_ids is not None:
+        rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
+    if rows.shape[0] == 0:
+        raise TkoopDataError(f"no rows to replay in {name}")
+    sampler = SliceSampler(slice_len=slice_len, traj_key="traj_id", strict_length=True,
+                           output_layout="batch_time", cache_values=True)
+    return TensorDictReplayBuffer(storage=TensorStorage(rows, max_size=rows.shape[0]),
+                                  sampler=sampler, batch_size=batch_size * slice_len,
+                                  generator=generator)
+
+
+class TrajectoryUnion:
+    """D(j) = D(0) U D_incre(1) U ... as one read-only dataset, without copying files.
+
+    ``parts`` are (dataset, number of leading rows to use) pairs; trajectory ids of part k
+    are offset by the trajectories of parts 0..k-1, so they stay unique. Only ``keys`` are
+    read (the training losses need ``"state"`` and ``"action"``). Offers what training
+    needs of a :class:`TrajectoryDataset`: ``rows``, ``len``, ``replay_buffer``.
+    """
+
+    def __init__(self, parts: list[tuple[TrajectoryDataset, int]],
+                 keys: tuple[str, ...] = ("state", "action")) -> None:
+        chunks, offset = [], 0
+        self.offsets: list[int] = []
+        for dataset, num_steps in parts:
+            if num_steps == 0:
+                self.offsets.append(offset)
+                continue
+            rows = dataset.rows[:num_steps].select(*keys, "traj_id").clone()
+            ids = rows.get("traj_id")
+            self.offsets.append(offset)
+            rows.set("traj_id", ids + offset)
+            offset += int(ids.max()) + 1
+            chunks.append(rows)
+        self._rows = torch.cat(chunks, 0)
+        self.path = " U ".join(str(d.path) for d, n in parts if n)
+
+    @property
+    def rows(self) -> TensorDict:
+        return self._rows
+
+    def __len__(self) -> int:
+        return self._rows.shape[0]
+
+    def replay_buffer(self, slice_len: int, batch_size: int,
+                      generator: torch.Generator | None = None,
+                      traj_ids: torch.Tensor | None = None) -> TensorDictReplayBuffer:
+        return slice_replay_buffer(self._rows, slice_len, batch_size, generator, traj_ids,
+                                   name=self.path)

@@ -21,9 +21,14 @@ PAPER_KS = (1, 3, 6, 9, 12, 15)
 
 @torch.no_grad()
 def kstep_prediction_error(model: torch.nn.Module, trajectories: list, ks=PAPER_KS,
-                           stride: int = 5, batch: int = 4096) -> dict[int, float]:
+                           stride: int = 5, batch: int = 4096, normalizer=None
+                           ) -> dict[int, float]:
     """{k: E_pre(k)} of ``model`` (anything with ``predict_states(x0, u)`` and a
-    ``normalizer``) on ``trajectories`` (TensorDicts [T] with "state" and "action")."""
+    ``normalizer``) on ``trajectories`` (TensorDicts [T] with "state" and "action").
+
+    Errors are measured in ``normalizer``'s units (default: the model's own). Models
+    normalised on different datasets (T(j) on D(j)) are compared with one fixed normalizer,
+    e.g. D(0)'s :class:`tkoop.models.koopman.StateNormalizer`."""
     k_max = max(ks)
     starts_x, windows_x, windows_u = [], [], []
     for traj in trajectories:
@@ -35,7 +40,7 @@ def kstep_prediction_error(model: torch.nn.Module, trajectories: list, ks=PAPER_
     if not starts_x:
         raise TkoopDataError(f"no held-out trajectory is longer than k = {k_max} steps")
     x0, x_true, u = torch.stack(starts_x), torch.stack(windows_x), torch.stack(windows_u)
-    norm = model.normalizer
+    norm = model.normalizer if normalizer is None else normalizer
     abs_err = []
     for i in range(0, x0.shape[0], batch):
         pred = model.predict_states(x0[i:i + batch], u[i:i + batch])

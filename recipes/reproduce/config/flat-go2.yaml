@@ -1,0 +1,62 @@
+# Flat-Unitree-Go2, CPU scale: the whole suite (five methods, two ablations, the replay and
+# ppo rows, plain protocol and push sweep) in about an hour on 2 CPU cores.
+# Paper numbers kept: n(0) = 384, delta_n = 100, H = 16, gamma 0.99, alpha 0.1, lr 1e-3,
+# Adam + cosine, ResNet 256 x 3, 5 DKRL clusters, eps_fail 0.16, 200 tracking steps.
+# Shrunk counts (paper in brackets): D(0) 4096 x 100 steps [6e4 trajectories],
+# R 256 references [3000], J = 12 epochs [100], at most 2 increments [until TrackConverge].
+suite: flat-go2
+scale: cpu
+seed: 0
+policy: checkpoints/ppo/flat-go2/policy.pt
+out_dir: results/${suite}/${scale}
+datasets:
+  config_name: flat-go2      # recipes/datasets/config/<name>.yaml
+  out_dir: data/${suite}/${scale}
+  overrides: []
+rows: [incremental, no_data_increment, no_dim_increment, dkrl, dkac, dkuc, nndm]
+reference_rows: [replay, ppo]
+protocols: [0.0, 0.5, 1.0, 2.0]   # push kick sizes [m/s]; 0 = plain (noisy start only)
+held_out: 0.1                # share of D(0) trajectories kept for E_pre(k)
+ks: [1, 3, 6, 9, 12, 15]     # Section 4.2
+eval_references: 64          # held out of R: evaluation only, never in D_incre
+increment_references: null   # null: all other references feed D_incre
+increment_offsets: [0, 150]  # each increment reference tracked from start 20 and 170
+eps_fail: null               # null: Table 4
+algorithm:
+  latent_increment: 100      # delta_n (Appendix E.3)
+  max_iterations: 2          # increments after T(0); the paper: until TrackConverge
+  min_improvement: 0.0       # TrackConverge: stop when T_sur does not grow
+model:
+  latent_dim: 384            # n(0) (Table 5)
+  hidden: 256
+  blocks: 3
+  nndm_hidden: 256
+  gamma: 0.99
+  alpha: 0.1
+  dkrl_clusters: 5
+  loss_variant: paper        # paper (Eq. 6) | released (the authors' train.py)
+train:
+  epochs: 12                 # J(0) [100]; J(j+1) = J(j), halved on collapse
+  batch_size: 100
+  lr: 1.0e-3
+  seed: ${seed}
+  max_retries: 3
+tracking:
+  steps: 200                 # T_sur bound (Section 4.1)
+  start_index: 20            # the authors' start
+  horizon: 16                # H (Table 5)
+  push_interval_s: 1.5       # IsaacLab push event
+  failure_margin: 10         # steps kept in D_incre after a robot fails
+  seed: ${seed}
+control:
+  Q: 1.0                     # on the normalised state; F = Q (the authors' weights)
+  R: 1.0e-3                  # > 0: the Hessian stays positive definite
+  nndm_candidates: 32        # random shooting (Nagabandi et al.)
+  nndm_horizon: 8
+  nndm_iterations: 1
+wandb:
+  enabled: false             # true: one run per (suite, method, seed), grouped per suite
+  project: tkoop
+  mode: offline
+progress: true
+threads: 2

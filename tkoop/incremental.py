@@ -1,0 +1,254 @@
+"""Algorithm 1: continual learning and lifting of Koopman dynamics (Section 3.3, App. B).
+
+.. code-block:: text
+
+    T(0) = TrainKoopman(n(0), D(0), J(0))
+    for j = 0, 1, ...:
+        n(j+1)      = n(j) + delta_n                       (dimension increment)
+        D_incre(j+1) = MPC tracking of R-hat with T(j)      (failures included)
+        D(j+1)      = D(j) U D_incre(j+1)                   (data increment)
+        T(j+1)      = TrainKoopman(n(j+1), D(j+1), J(j+1))  (J halved while training collapses)
+        stop when T_sur under T(j+1) does not improve on T(j)  (TrackConverge)
+
+:class:`IncrementalLearner` runs that loop over three callables the caller supplies, so
+the loop is independent of the robot, model and controller:
+
+- ``train(n, D, traj_ids) -> (model, summary)``: TrainKoopman (a fresh model each time,
+  as in Algorithm 1) on the step rows ``D`` (a :class:`tkoop.data.TrajectoryUnion`);
+- ``track(model) -> dict``: :func:`tkoop.tracking.track` of the *increment* references
+  (keys ``metrics``, ``data`` [N, T], ``valid`` [N, T]): its data become D_incre, its
+  T_sur decides TrackConverge;
+- ``evaluate(model) -> dict``: any further per-iteration figures (E_pre(k) on held-out
+  D(0), tracking of the held-out references).
+
+The ablations of Sections 4.4-4.5 are switches: ``data_increment=False`` keeps D = D(0),
+``dimension_increment=False`` keeps n = n(0). A baseline is ``max_iterations=0``.
+
+Resumable, with nothing lost or duplicated. Everything an iteration produces is written
+atomically before the iteration's record: ``models/T{j}.pt``, ``tracking/T{j}.pt``, then
+``state.json`` (the records). D_incre rows are appended in place to ``increments/`` (a
+:class:`~tkoop.data.TrajectoryDataset`) and each record stores that dataset's row count;
+a restarted run first truncates ``increments/`` to the last record's count, then re-does
+the unfinished iteration from its saved files (the tracking of T(j) is never repeated once
+saved, and training is seeded), so a run killed at any moment ends with the same models,
+data and metrics as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
+from tkoop.data.dataset import _write_json_atomic
+from tkoop.errors import TkoopConfigError
+from tkoop.rl.checkpoint import load_checkpoint, save_checkpoint
+
+
+@dataclass
+class IncrementalConfig:
+    latent_dim: int = 384  # n(0) (Table 5, Flat-Go2)
+    latent_increment: int = 100  # delta_n (Appendix E.3)
+    max_iterations: int = 3  # increments after T(0); the paper runs until TrackConverge
+    data_increment: bool = True  # False: ablation "w/o Data.I." (Section 4.4)
+    dimension_increment: bool = True  # False: ablation "w/o Dim.I." (Section 4.5)
+    min_improvement: float = 0.0  # TrackConverge: T_sur(j) must exceed T_sur(j-1) by more
+
+    def validate(self) -> None:
+        if self.latent_dim < 1 or self.latent_increment < 0 or self.max_iterations < 0:
+            raise TkoopConfigError("latent_dim >= 1, latent_increment >= 0 and "
+                                   "max_iterations >= 0 are required")
+
+
+TrainFn = Callable[[int, TrajectoryUnion, torch.Tensor], tuple[nn.Module, dict]]
+TrackFn = Callable[[nn.Module], dict]
+EvaluateFn = Callable[[nn.Module], dict]
+
+
+class IncrementalLearner:
+    """Algorithm 1 for one method and seed, checkpointed in ``run_dir`` (see module doc).
+
+    ``initial`` is D(0) and ``initial_train_ids`` the trajectories of it to train on (the
+    rest stay held out for E_pre). ``save_model(model, summary) -> payload`` and
+    ``load_model(payload) -> model`` (de)serialise models, e.g.
+    :func:`tkoop.methods.model_payload` / :func:`tkoop.methods.load_model`.
+    """
+
+    def __init__(self, run_dir: str | pathlib.Path, initial: TrajectoryDataset,
+                 initial_train_ids: torch.Tensor, cfg: IncrementalConfig, *, train: TrainFn,
+                 track: TrackFn, evaluate: EvaluateFn,
+                 save_model: Callable[[nn.Module, dict], dict],
+                 load_model: Callable[[dict], nn.Module], loggers: tuple = (),
+                 name: str = "incremental") -> None:
+        cfg.validate()
+        self.dir = pathlib.Path(run_dir)
+        self.initial, self.train_ids, self.cfg = initial, torch.as_tensor(initial_train_ids), cfg
+        self._train, self._track, self._evaluate = train, track, evaluate
+        self._save_model, self._load_model = save_model, load_model
+        self.loggers, self.name = loggers, name
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.records: list[dict] = []
+        state = self.dir / "state.json"
+        if state.is_file():
+            saved = json.loads(state.read_text())
+            if saved["config"] != asdict(cfg) or saved["initial_steps"] != len(initial):
+                raise TkoopConfigError(
+                    f"{self.dir} holds a run with another configuration ({saved['config']}, "
+                    f"D(0) of {saved['initial_steps']} rows): pick a new run directory, or "
+                    f"delete this one to start over")
+            self.records = saved["records"]
+
+    # ------------------------------------------------------------------ public
+    @property
+    def converged(self) -> bool:
+        """TrackConverge fired, or the iteration budget is spent."""
+        if not self.records:
+            return False
+        if len(self.records) > self.cfg.max_iterations:
+            return True
+        return len(self.records) >= 2 and not self._improved(self.records[-1], self.records[-2])
+
+    @property
+    def best(self) -> dict:
+        """The record with the highest T_sur on the increment references (the earliest on a
+        tie): the model Algorithm 1 returns (T(j) when T(j+1) stopped improving)."""
+        if not self.records:
+            raise TkoopConfigError("no iteration has finished yet: call run() first")
+        return max(self.records, key=lambda r: (r.get("increment_T_sur", -math.inf),
+                                                -r["iteration"]))
+
+    def model(self, iteration: int) -> nn.Module:
+        return self._load_model(load_checkpoint(self._model_path(iteration)))
+
+    def bootstrap(self, other: "IncrementalLearner") -> None:
+        """Starts from ``other``'s T(0) (same n(0), D(0), seed): the ablations share it."""
+        if self.records or not other.records:
+            return
+        for kind in ("models", "tracking"):
+            source = other.dir / kind / "T0.pt"
+            if source.is_file():
+                (self.dir / kind).mkdir(exist_ok=True)
+                shutil.copyfile(source, self.dir / kind / "T0.pt")
+        self.records = [dict(other.records[0], increment_steps=0)]
+        self._commit()
+        self._log(self.records[0])
+
+    def run(self, progress: bool = True) -> list[dict]:
+        """Runs (or resumes) Algorithm 1 until TrackConverge or ``max_iterations``."""
+        increments = self._increments()
+        if increments is not None:
+            increments.truncate(self.records[-1]["increment_steps"] if self.records else 0)
+        while not self.converged:
+            j = len(self.records)
+            start = time.perf_counter()
+            n = self.cfg.latent_dim
+            if self.cfg.dimension_increment:
+                n += j * self.cfg.latent_increment
+            if j > 0 and self.cfg.data_increment:
+                increments = self._append_increment(j, increments)
+            record = self._iteration(j, n, increments)
+            record["seconds"] = time.perf_counter() - start
+            self.records.append(record)
+            self._commit()
+            self._log(record)
+            if progress:
+                print(f"[{self.name}] T({j}): n {n}, |D| {record['dataset_steps']}, "
+                      f"T_sur increment refs {record.get('increment_T_sur', float('nan')):.1f}"
+                      f" ({record['seconds']:.0f} s)")
+        return self.records
+
+    # ------------------------------------------------------------------ steps
+    def _iteration(self, j: int, n: int, increments: TrajectoryDataset | None) -> dict:
+        inc_steps = len(increments) if increments is not None else 0
+        data = TrajectoryUnion([(self.initial, len(self.initial)),
+                                *([(increments, inc_steps)] if increments is not None else [])])
+        inc_ids = torch.unique(data.rows.get("traj_id")[len(self.initial):])
+        ids = torch.cat([self.train_ids, inc_ids])
+        path = self._model_path(j)
+        if path.is_file():
+            payload = load_checkpoint(path)
+            model, summary = self._load_model(payload), payload["summary"]
+        else:
+            model, summary = self._train(n, data, ids)
+            save_checkpoint(path, {**self._save_model(model, summary), "summary": summary})
+        model.eval()
+        record = {"iteration": j, "latent_dim": n, "dataset_steps": int(data.rows[
+            torch.isin(data.rows.get("traj_id"), ids)].shape[0]), "increment_steps": inc_steps,
+            "train": {k: v for k, v in summary.items() if k != "history"}}
+        if self.cfg.max_iterations > 0:
+            tracked = self._tracking(j, model)
+            metrics = {k: v for k, v in tracked["metrics"].items() if k != "per_robot"}
+            record["increment_T_sur"] = float(metrics["T_sur"])
+            record["increment_tracking"] = metrics
+        record.update(self._evaluate(model))
+        return record
+
+    def _tracking(self, j: int, model: nn.Module) -> dict:
+        path = self.dir / "tracking" / f"T{j}.pt"
+        if path.is_file():
+            return load_checkpoint(path)
+        out = self._track(model)
+        out = {"metrics": out["metrics"], "data": out["data"], "valid": out["valid"]}
+        save_checkpoint(path, out)
+        return out
+
+    def _append_increment(self, j: int, increments: TrajectoryDataset | None
+                          ) -> TrajectoryDataset:
+        """D(j) = D(j-1) U D_incre(j), D_incre(j) = the tracking data of T(j-1)."""
+        tracked = self._tracking(j - 1, self.model(j - 1))
+        data, valid = tracked["data"], tracked["valid"]
+        if increments is None:
+            meta = DatasetMeta(kind="increment", robot=self.initial.meta.robot,
+                               terrain=self.initial.meta.terrain,
+                               state_layout=self.initial.meta.state_layout,
+                               action_dim=self.initial.meta.action_dim,
+                               scale=self.initial.meta.scale, seed=self.initial.meta.seed,
+                               policy_sha256=self.initial.meta.policy_sha256,
+                               extra={"source": str(self.initial.path)})
+            keys = [k for k in self.initial.rows.keys() if k not in ("traj_id", "step")
+                    and k in data.keys()]
+            increments = TrajectoryDataset.create(
+                self.dir / "increments", meta, data[0, 0].select(*keys),
+                capacity=max(1, self.cfg.max_iterations) * data.numel())
+        increments.extend(data.select(*[k for k in increments.rows.keys()
+                                        if k not in ("traj_id", "step")]), valid)
+        return increments
+
+    def _increments(self) -> TrajectoryDataset | None:
+        path = self.dir / "increments"
+        if (path / "metadata.json").is_file():
+            return TrajectoryDataset.load(path)
+        if path.exists():  # killed inside TrajectoryDataset.create: nothing was committed
+            shutil.rmtree(path)
+        return None
+
+    def _improved(self, new: dict, old: dict) -> bool:
+        return new["increment_T_sur"] > old["increment_T_sur"] + self.cfg.min_improvement
+
+    def _model_path(self, j: int) -> pathlib.Path:
+        return self.dir / "models" / f"T{j}.pt"
+
+    def _commit(self) -> None:
+        _write_json_atomic(self.dir / "state.json", {
+            "name": self.name, "config": asdict(self.cfg), "initial_steps": len(self.initial),
+            "records": self.records})
+
+    def _log(self, record: dict) -> None:
+        flat = {"iteration": record["iteration"], "latent_dim": record["latent_dim"],
+                "dataset_steps": record["dataset_steps"]}
+        for key, value in record.items():
+            if isinstance(value, dict):
+                flat.update({f"{key}/{k}": v for k, v in value.items()
+                             if isinstance(v, (int, float))})
+            elif isinstance(value, (int, float)):
+                flat[key] = value
+        for logger in self.loggers:
+            logger.log_metrics(flat, step=record["iteration"])

@@ -1,0 +1,95 @@
+"""Tables (markdown + CSV) and figures (PNG) like the paper's, written next to a run.
+
+- :func:`write_tracking_table`: Tables 1, 2 and 8 (seven errors of Appendix E.4 and T_sur
+  per row and push protocol);
+- :func:`write_kstep_table` and :func:`plot_kstep`: Figures 2 and 4 (E_pre(k) against k);
+- :func:`plot_joint_tracking`: Figure 3 (joint trajectories against the reference).
+"""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+
+from tkoop.metrics import METRICS  # noqa: E402
+
+
+def _write(out_stem: pathlib.Path, title: str, header: list[str], rows: list[list],
+           fmt) -> None:
+    with open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(rows)
+    lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(i, v) for i, v in enumerate(r)) + " |" for r in rows]
+    out_stem.with_suffix(".md").write_text(f"{title}\n\n" + "\n".join(lines) + "\n")
+
+
+def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.Path,
+                         title: str, labels: dict[str, str] | None = None) -> None:
+    """``results[row][protocol] = metrics``; writes ``<out_stem>.md`` and ``.csv``."""
+    labels = labels or {}
+    header = ["row", "protocol", *METRICS, "T_sur", "full-length share"]
+    rows = [[labels.get(r, r), p, *[m[k] for k in METRICS], m["T_sur"], m["full_length_rate"]]
+            for r, by_protocol in results.items() for p, m in by_protocol.items()]
+    n = len(METRICS)
+
+    def fmt(i: int, v) -> str:
+        if i < 2:
+            return str(v)
+        return f"{v:.4f}" if i < 2 + n else (f"{v:.1f}" if i == 2 + n else f"{v:.2f}")
+    _write(out_stem, title, header, rows, fmt)
+
+
+def write_kstep_table(epre: dict[str, dict], ks: list[int], out_stem: pathlib.Path, title: str,
+                      labels: dict[str, str] | None = None) -> None:
+    """``epre[row][str(k)] = E_pre(k)``; writes ``<out_stem>.md`` and ``.csv``."""
+    labels = labels or {}
+    rows = [[labels.get(r, r)] + [e[str(k)] for k in ks] for r, e in epre.items()]
+    _write(out_stem, title, ["method"] + [f"E_pre({k})" for k in ks], rows,
+           lambda i, v: str(v) if i == 0 else f"{v:.4f}")
+
+
+def plot_kstep(epre: dict[str, dict], ks: list[int], path: pathlib.Path, title: str,
+               labels: dict[str, str] | None = None) -> None:
+    labels = labels or {}
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for row, e in epre.items():
+        ax.plot(ks, [e[str(k)] for k in ks], marker="o", label=labels.get(row, row))
+    ax.set_xlabel("prediction horizon k [steps of 20 ms]")
+    ax.set_ylabel("E_pre(k) (normalised state)")
+    ax.set_yscale("log")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def plot_joint_tracking(example: dict[str, tuple[torch.Tensor, torch.Tensor]],
+                        path: pathlib.Path, title: str, joints: tuple[int, ...] = (1, 2, 7),
+                        labels: dict[str, str] | None = None) -> None:
+    """``example[row] = (measured, reference)`` joint positions [T, J] of one reference;
+    default joints: FL thigh, FL calf, RL thigh on the quadrupeds."""
+    labels = labels or {}
+    fig, axes = plt.subplots(len(joints), 1, figsize=(8, 2.2 * len(joints)), sharex=True)
+    first = next(iter(example.values()))
+    for ax, j in zip(axes, joints):
+        ax.plot(first[1][:, j].numpy(), "k--", lw=2, label="reference")
+        for row, (measured, _) in example.items():
+            ax.plot(measured[:, j].numpy(), lw=1, label=labels.get(row, row))
+        ax.set_ylabel(f"joint {j} [rad]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[-1].set_xlabel("control step (20 ms)")
+    fig.suptitle(f"Joint trajectories against the reference, {title}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

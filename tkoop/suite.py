@@ -1,0 +1,145 @@
+"""One test suite (robot x terrain) wired for Algorithm 1 and its comparison (Section 4).
+
+:func:`load_suite` reads D(0) and R-hat and makes the two splits the runs need:
+
+- D(0) trajectories: a held-out share for E_pre(k) (Section 4.2), the rest for training;
+- references: ``eval_references`` held out for evaluation only, the rest feed D_incre.
+  The paper tracks the same repository it evaluates on; here the increments never see the
+  evaluation references. Each increment reference is tracked from several start indices
+  (``increment_offsets``), so one reference yields several 200-step windows of D_incre.
+
+:class:`SuiteRunner` turns a method's configuration into the ``train`` / ``track`` /
+``evaluate`` callables of :class:`tkoop.incremental.IncrementalLearner`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from tkoop.data import TrajectoryDataset, TrajectoryUnion
+from tkoop.errors import TkoopDataError
+from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statistics
+from tkoop.metrics import kstep_prediction_error
+from tkoop.models.koopman import StateNormalizer
+from tkoop.robots import get_robot_spec
+from tkoop.tracking import (
+    TrackingConfig,
+    make_tracking_env,
+    model_controller,
+    references_tensor,
+    track,
+)
+from tkoop.training import TrainConfig, train_world_model
+
+
+@dataclass
+class Suite:
+    initial: TrajectoryDataset  # D(0)
+    train_ids: torch.Tensor  # D(0) trajectories trained on
+    held_out: list[TensorDict]  # D(0) trajectories for E_pre(k)
+    normalizer: StateNormalizer  # D(0)'s training split: one unit for every model's E_pre
+    eval_refs: TensorDict  # [N_eval, L] held-out references (R and R-hat)
+    increment_refs: TensorDict  # [N_inc * offsets, L'] windows of the other references
+    eps_fail: float  # Table 4
+    robot: str
+    terrain: str
+
+
+def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1,
+               eval_references: int = 64, increment_references: int | None = None,
+               increment_offsets: tuple[int, ...] = (0,), seed: int = 0,
+               eps_fail: float | None = None) -> Suite:
+    initial = TrajectoryDataset.load(initial_path)
+    refs = TrajectoryDataset.load(references_path, robot=initial.meta.robot)
+    train_ids, held_ids = initial.split_ids(held_out, seed=seed)
+    stats = dataset_statistics(initial, train_ids)
+    order = torch.randperm(refs.num_trajectories, generator=torch.Generator().manual_seed(seed))
+    if eval_references >= refs.num_trajectories:
+        raise TkoopDataError(f"{eval_references} evaluation references leave none of the "
+                             f"{refs.num_trajectories} in {references_path} for D_incre")
+    eval_ids = order[:eval_references].sort().values
+    inc_ids = order[eval_references:][:increment_references].sort().values
+    increment = references_tensor(refs.trajectories(inc_ids))
+    longest = max(increment_offsets)
+    windows = [increment[:, o:increment.shape[1] - longest + o] for o in increment_offsets]
+    spec = get_robot_spec(initial.meta.robot)
+    return Suite(initial=initial, train_ids=train_ids,
+                 held_out=initial.trajectories(held_ids),
+                 normalizer=StateNormalizer(stats["state_mean"], stats["state_std"]),
+                 eval_refs=references_tensor(refs.trajectories(eval_ids)),
+                 increment_refs=torch.cat(windows, 0),
+                 eps_fail=eps_fail or spec.failure_threshold(initial.meta.terrain),
+                 robot=spec.name, terrain=initial.meta.terrain)
+
+
+@dataclass
+class ControlConfig:
+    Q: float = 1.0  # on the normalised state; F = Q (the authors' weights)
+    R: float = 1e-3
+    nndm_candidates: int = 32
+    nndm_horizon: int = 8
+    nndm_iterations: int = 1
+
+
+class SuiteRunner:
+    """The callables of :class:`~tkoop.incremental.IncrementalLearner` for one method."""
+
+    def __init__(self, suite: Suite, method: str, model_cfg: MethodConfig,
+                 train_cfg: TrainConfig, tracking: TrackingConfig, control: ControlConfig,
+                 ks: tuple[int, ...] = (1, 3, 6, 9, 12, 15), progress: bool = False) -> None:
+        self.suite, self.method, self.model_cfg = suite, method, model_cfg
+        self.train_cfg, self.tracking, self.control = train_cfg, tracking, control
+        self.ks, self.progress = ks, progress
+        meta = suite.initial.meta
+        self.state_dim, self.action_dim = meta.state_layout["dim"], meta.action_dim
+
+    def train(self, latent_dim: int, data: TrajectoryUnion, traj_ids: torch.Tensor
+              ) -> tuple[nn.Module, dict]:
+        stats = dataset_statistics(data, traj_ids)
+        cfg = replace(self.model_cfg, latent_dim=latent_dim)
+        result = train_world_model(
+            lambda: build_model(self.method, self.state_dim, self.action_dim, cfg, stats,
+                                seed=self.train_cfg.seed),
+            lambda model: build_loss(self.method, model, cfg), data, self.tracking.horizon,
+            self.train_cfg, traj_ids=traj_ids, log_prefix=f"{self.method} n={latent_dim}",
+            progress=self.progress)
+        return result.model, {"epochs": result.epochs, "collapses": result.collapses,
+                              "train_seconds": result.seconds,
+                              "final_loss": result.history[-1]["loss"]}
+
+    def controller(self, model: nn.Module, env):
+        c = self.control
+        return model_controller(self.method, model, torch.as_tensor(env.robot.u_min),
+                                torch.as_tensor(env.robot.u_max), self.tracking.horizon,
+                                Q=c.Q, R=c.R, seed=self.tracking.seed,
+                                nndm={"num_candidates": c.nndm_candidates,
+                                      "horizon": c.nndm_horizon,
+                                      "iterations": c.nndm_iterations})
+
+    def track(self, model: nn.Module | None, refs: TensorDict, push: float = 0.0,
+              controller=None) -> dict:
+        """Tracks ``refs`` with the MPC of ``model`` (or with ``controller``)."""
+        env = make_tracking_env(self.suite.robot, refs.batch_size[0], self.suite.terrain,
+                                steps=self.tracking.steps, seed=self.tracking.seed)
+        try:
+            act = controller or self.controller(model, env)
+            return track(env, act, refs, replace(self.tracking, push_velocity=push),
+                         self.suite.eps_fail, progress=self.progress)
+        finally:
+            env.close()
+
+    def track_increment_refs(self, model: nn.Module) -> dict:
+        return self.track(model, self.suite.increment_refs)
+
+    def evaluate(self, model: nn.Module) -> dict:
+        """E_pre(k) on held-out D(0) (D(0)'s units) and the held-out references, plain."""
+        epre = kstep_prediction_error(model, self.suite.held_out, ks=self.ks,
+                                      normalizer=self.suite.normalizer)
+        out = self.track(model, self.suite.eval_refs)
+        metrics = {k: v for k, v in out["metrics"].items() if k != "per_robot"}
+        return {"E_pre": {str(k): v for k, v in epre.items()}, "eval_T_sur": metrics["T_sur"],
+                "eval_tracking": metrics}
