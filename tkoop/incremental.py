@@ -31,15 +31,20 @@ atomically before the iteration's record: ``models/T{j}.pt``, ``tracking/T{j}.pt
 a restarted run first truncates ``increments/`` to the last record's count, then re-does
 the unfinished iteration from its saved files (the tracking of T(j) is never repeated once
 saved, and training is seeded), so a run killed at any moment ends with the same models,
-data and metrics as an uninterrupted one.
+data and metrics as an uninterrupted one. The tests check this by SIGKILLing runs at the
+worst moments: the environment variable ``TKOOP_KILL_AT=<stage>:<iteration>`` (stage
+``train``, ``track`` or ``extend``) makes the process kill itself right after that stage's
+work and before its result is saved.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import shutil
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -55,6 +60,16 @@ from tkoop.rl.checkpoint import load_checkpoint, save_checkpoint
 
 @dataclass
 class IncrementalConfig:
+    """Algorithm 1's switches. The ablations of Table 2 and a baseline:
+
+    >>> IncrementalConfig(data_increment=False).dimension_increment   # "w/o Data.I."
+    True
+    >>> IncrementalConfig(dimension_increment=False).latent_dim       # "w/o Dim.I.": n stays
+    384
+    >>> IncrementalConfig(max_iterations=0).max_iterations            # a baseline: T(0) only
+    0
+    """
+
     latent_dim: int = 384  # n(0) (Table 5, Flat-Go2)
     latent_increment: int = 100  # delta_n (Appendix E.3)
     max_iterations: int = 3  # increments after T(0); the paper runs until TrackConverge
@@ -154,6 +169,7 @@ class IncrementalLearner:
                 n += j * self.cfg.latent_increment
             if j > 0 and self.cfg.data_increment:
                 increments = self._append_increment(j, increments)
+                _fault_point("extend", j)
             record = self._iteration(j, n, increments)
             record["seconds"] = time.perf_counter() - start
             self.records.append(record)
@@ -178,6 +194,7 @@ class IncrementalLearner:
             model, summary = self._load_model(payload), payload["summary"]
         else:
             model, summary = self._train(n, data, ids)
+            _fault_point("train", j)
             save_checkpoint(path, {**self._save_model(model, summary), "summary": summary})
         model.eval()
         record = {"iteration": j, "latent_dim": n, "dataset_steps": int(data.rows[
@@ -196,6 +213,7 @@ class IncrementalLearner:
         if path.is_file():
             return load_checkpoint(path)
         out = self._track(model)
+        _fault_point("track", j)
         out = {"metrics": out["metrics"], "data": out["data"], "valid": out["valid"]}
         save_checkpoint(path, out)
         return out
@@ -252,3 +270,9 @@ class IncrementalLearner:
                 flat[key] = value
         for logger in self.loggers:
             logger.log_metrics(flat, step=record["iteration"])
+
+
+def _fault_point(stage: str, iteration: int) -> None:
+    """SIGKILLs this process when TKOOP_KILL_AT names this point (resume tests only)."""
+    if os.environ.get("TKOOP_KILL_AT") == f"{stage}:{iteration}":
+        os.kill(os.getpid(), signal.SIGKILL)

@@ -73,6 +73,15 @@ def condense(A: torch.Tensor, B: torch.Tensor, horizon: int, state_dim: int,
     """M, C, Q_bar and the Hessian of Eq. 5 for z+ = A z + B u (see the module doc).
 
     Q, F: (n', n') or (n',) diagonal or a scalar; R: (m, m), (m,) or a scalar.
+
+    >>> import torch
+    >>> A = torch.tensor([[1.0, 0.1], [0.0, 1.0]], dtype=torch.float64)
+    >>> B = torch.tensor([[0.0], [0.1]], dtype=torch.float64)
+    >>> mpc = condense(A, B, horizon=3, state_dim=1, Q=1.0, R=0.0, F=1.0)
+    >>> mpc.M.shape, mpc.C.shape, mpc.hessian.shape
+    (torch.Size([3, 2]), torch.Size([3, 3]), torch.Size([3, 3]))
+    >>> mpc.C[2].tolist()   # position at t+3 from u_t, u_t+1, u_t+2: 0.02, 0.01, 0
+    [0.020000000000000004, 0.010000000000000002, 0.0]
     """
     n, m = B.shape
     if A.shape != (n, n):

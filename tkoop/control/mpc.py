@@ -88,7 +88,24 @@ class LinearMPC:
 def solve_mpc(A: torch.Tensor, B: torch.Tensor, z0: torch.Tensor, x_ref: torch.Tensor, Q, R, F,
               u_min: torch.Tensor, u_max: torch.Tensor, *, backend: str = "torch",
               **kwargs) -> torch.Tensor:
-    """Solves Eq. 5 for a batch of states; see the module doc for shapes and backends."""
+    """Solves Eq. 5 for a batch of states; see the module doc for shapes and backends.
+
+    A double integrator (position, velocity; dt = 0.1 s) asked to reach position 1 within
+    H = 5 steps, force boxed to |u| <= 1: the box binds on the first inputs.
+
+    >>> import torch
+    >>> A = torch.tensor([[1.0, 0.1], [0.0, 1.0]], dtype=torch.float64)
+    >>> B = torch.tensor([[0.0], [0.1]], dtype=torch.float64)
+    >>> z0 = torch.zeros(1, 2, dtype=torch.float64)
+    >>> x_ref = torch.ones(1, 5, 1, dtype=torch.float64)   # position reference, n' = 1
+    >>> U = solve_mpc(A, B, z0, x_ref, Q=1.0, R=1e-4, F=1.0,
+    ...               u_min=-torch.ones(1, dtype=torch.float64),
+    ...               u_max=torch.ones(1, dtype=torch.float64))
+    >>> U.shape
+    torch.Size([1, 5, 1])
+    >>> bool(U.abs().max() <= 1.0 + 1e-9), round(float(U[0, 0, 0]), 6)
+    (True, 1.0)
+    """
     _, m, horizon, state_dim = _check(A, B, z0, x_ref, u_min, u_max)
     if backend == "torch":
         return LinearMPC(A, B, state_dim, horizon, Q, R, F, u_min, u_max, **kwargs).solve(

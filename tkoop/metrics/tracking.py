@@ -49,7 +49,13 @@ class TrackingTrajectories:
 
 
 def survival_steps(joint_error: torch.Tensor, eps_fail: float) -> torch.Tensor:
-    """(N, T) per-step mean joint position error -> (N,) steps before the first failure."""
+    """(N, T) per-step mean joint position error -> (N,) steps before the first failure.
+
+    >>> import torch
+    >>> error = torch.tensor([[0.01, 0.02, 0.03], [0.01, 0.20, 0.01]])
+    >>> survival_steps(error, eps_fail=0.16).tolist()   # robot 1 fails at its 2nd step
+    [3, 1]
+    """
     failed = joint_error > eps_fail
     horizon = joint_error.shape[1]
     first = torch.where(failed.any(1), failed.float().argmax(1), torch.full_like(

@@ -59,7 +59,19 @@ class StateNormalizer(nn.Module):
 
 
 class KoopmanModel(nn.Module):
-    """z = [x_bar, g'(x_bar)], z+ = A z + B u (Eq. 3-4). ``latent_dim`` is n (>= n' + 1)."""
+    """z = [x_bar, g'(x_bar)], z+ = A z + B u (Eq. 3-4). ``latent_dim`` is n (>= n' + 1).
+
+    x_bar = (x - mean) / std is the normalised state (n'), g' a ResNet; the first n' latent
+    coordinates are x_bar itself, so P z = z[:n'] decodes without a network.
+
+    >>> import torch
+    >>> model = KoopmanModel(state_dim=3, action_dim=2, latent_dim=8, hidden=16, blocks=1)
+    >>> z = model.encode(torch.zeros(4, 3))
+    >>> z.shape, bool((model.decode(z) == 0).all())
+    (torch.Size([4, 8]), True)
+    >>> model.predict_states(torch.zeros(4, 3), torch.zeros(4, 6, 2)).shape   # 6 steps
+    torch.Size([4, 6, 3])
+    """
 
     in_keys = ["state", "action"]
     out_keys = ["next_state_pred"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from tkoop.errors import TkoopConfigError
 from tkoop.robots.catalog import ROBOTS
 from tkoop.robots.loading import PHYSICS_DT, RobotModel, build_spec, load_robot
-from tkoop.robots.spec import MenagerieSource, RobotSpec, StateLayout, UrdfSource
+from tkoop.robots.spec import FileSource, MenagerieSource, RobotSpec, StateLayout, UrdfSource
 from tkoop.robots.terrain import TERRAINS, RoughTerrainConfig
 
 
@@ -29,7 +29,7 @@ def register_robot(spec: RobotSpec, *, overwrite: bool = False) -> RobotSpec:
 
 
 __all__ = [
-    "PHYSICS_DT", "ROBOTS", "TERRAINS", "MenagerieSource", "RobotModel", "RobotSpec",
+    "PHYSICS_DT", "ROBOTS", "TERRAINS", "FileSource", "MenagerieSource", "RobotModel", "RobotSpec",
     "RoughTerrainConfig", "StateLayout", "UrdfSource", "build_spec", "get_robot_spec",
     "load_robot", "register_robot",
 ]

@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 from tkoop.errors import TkoopModelError
-from tkoop.robots.spec import MenagerieSource, RobotSpec, UrdfSource
+from tkoop.robots.spec import FileSource, MenagerieSource, RobotSpec, UrdfSource
 from tkoop.robots.terrain import RoughTerrainConfig, add_ground
 
 PHYSICS_DT = 0.005  # [s], 200 Hz
@@ -137,8 +137,13 @@ def build_spec(robot: RobotSpec, terrain: str = "flat", *, terrain_seed: int = 0
                model_path: str | None = None,
                rough: RoughTerrainConfig | None = None) -> tuple[mujoco.MjSpec, float]:
     """The editable ``MjSpec`` of ``robot`` on ``terrain`` and the spawn half extent."""
-    if isinstance(robot.source, MenagerieSource):
-        model_file = pathlib.Path(model_path) if model_path else _menagerie_file(robot.source)
+    if isinstance(robot.source, (MenagerieSource, FileSource)):
+        if model_path:
+            model_file = pathlib.Path(model_path)
+        elif isinstance(robot.source, FileSource):
+            model_file = pathlib.Path(robot.source.path).expanduser()
+        else:
+            model_file = _menagerie_file(robot.source)
         if not model_file.is_file():
             raise TkoopModelError(f"model file {model_file} does not exist")
         spec = mujoco.MjSpec.from_file(str(model_file))

@@ -90,6 +90,13 @@ class MenagerieSource:
 
 
 @dataclass(frozen=True)
+class FileSource:
+    """A MuJoCo model file (MJCF) on disk: a user's own robot."""
+
+    path: str
+
+
+@dataclass(frozen=True)
 class UrdfSource:
     """A URDF file: a path, a ``file://``/``https://`` URL, or found via an env variable."""
 
@@ -105,7 +112,7 @@ class RobotSpec:
     name: str
     display_name: str
     kind: RobotKind
-    source: MenagerieSource | UrdfSource
+    source: MenagerieSource | UrdfSource | FileSource
     base_body: str  # the floating root body
     joints: tuple[str, ...]  # actuated joints, fixed order = action order = state order
     default_pose: tuple[float, ...]  # standing joint targets q0 [rad]

@@ -1,0 +1,184 @@
+"""Algorithm 1's loop on a small linear system: growth of n and D, the ablation switches,
+TrackConverge, and exact resumption after an interrupted iteration."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from tkoop import TkoopConfigError, TkoopDataError
+from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
+from tkoop.incremental import IncrementalConfig, IncrementalLearner
+
+A_TRUE = torch.tensor([[0.9, 0.2], [-0.1, 0.8]])
+B_TRUE = torch.tensor([[0.0], [0.5]])
+LAYOUT = {"num_joints": 1, "with_orientation": False, "fields": [["joint_pos", 2]], "dim": 2}
+
+
+def _rollout(x0: torch.Tensor, gain: float, steps: int, seed: int) -> TensorDict:
+    """x+ = A x + B u with u = -gain x_1 + noise: [N, steps + 1] rows of state and action."""
+    g = torch.Generator().manual_seed(seed)
+    xs, us = [x0], []
+    for _ in range(steps + 1):
+        u = -gain * xs[-1][:, 1:] + 0.1 * torch.randn(x0.shape[0], 1, generator=g)
+        us.append(u)
+        xs.append(xs[-1] @ A_TRUE.T + u @ B_TRUE.T
+                  + 0.01 * torch.randn(x0.shape[0], 2, generator=g))  # process noise
+    return TensorDict(state=torch.stack(xs[:-1], 1), action=torch.stack(us, 1),
+                      batch_size=[x0.shape[0], steps + 1])
+
+
+def _dataset(path: pathlib.Path, trajectories: TensorDict) -> TrajectoryDataset:
+    meta = DatasetMeta(kind="initial", robot="linear", terrain="flat", state_layout=LAYOUT,
+                       action_dim=1)
+    dataset = TrajectoryDataset.create(path, meta, trajectories[0, 0], capacity=10_000)
+    dataset.extend(trajectories)
+    return dataset
+
+
+class LeastSquaresModel(nn.Module):
+    """x+ = [A B] [x; u] fitted by least squares; ``latent_dim`` only recorded."""
+
+    def __init__(self, weight: torch.Tensor, latent_dim: int) -> None:
+        super().__init__()
+        self.register_buffer("weight", weight)
+        self.latent_dim = latent_dim
+
+
+class Callables:
+    """train / track / evaluate for the linear system, counting calls, optionally failing."""
+
+    def __init__(self, t_sur: list[float], fail_on: str | None = None) -> None:
+        self.t_sur, self.fail_on, self.calls = t_sur, fail_on, {"train": 0, "track": 0}
+
+    def train(self, n: int, data: TrajectoryUnion, ids: torch.Tensor):
+        self.calls["train"] += 1
+        rows = data.rows[torch.isin(data.rows.get("traj_id"), ids)]
+        same = rows.get("traj_id")[1:] == rows.get("traj_id")[:-1]
+        xu = torch.cat([rows.get("state"), rows.get("action")], -1)[:-1][same].double()
+        target = rows.get("state")[1:][same].double()
+        weight = torch.linalg.lstsq(xu, target).solution.T
+        if self.fail_on == f"train{self.calls['train']}":
+            raise RuntimeError("interrupted during training")
+        return LeastSquaresModel(weight, n), {"final_loss": float((xu @ weight.T - target)
+                                                                  .pow(2).mean()),
+                                              "rows": int(xu.shape[0])}
+
+    def track(self, model: LeastSquaresModel) -> dict:
+        self.calls["track"] += 1
+        index = self.calls["track"] - 1
+        data = _rollout(torch.ones(3, 2) * 0.5, gain=1.0, steps=8, seed=100 + index)
+        valid = torch.ones(3, 9, dtype=torch.bool)
+        valid[0, 5:] = False  # a "failed" robot: its rows after the failure are dropped
+        if self.fail_on == f"track{self.calls['track']}":
+            raise RuntimeError("interrupted during tracking")
+        return {"metrics": {"T_sur": self.t_sur[min(index, len(self.t_sur) - 1)]},
+                "data": data, "valid": valid}
+
+    def evaluate(self, model: LeastSquaresModel) -> dict:
+        return {"E_pre": {"1": float(model.weight.abs().sum())}, "eval_T_sur": 0.0}
+
+
+def _flat(record: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in record.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}/"))
+        elif key != "seconds":
+            out[prefix + key] = value
+    return out
+
+
+def _learner(run_dir, initial, cfg, calls) -> IncrementalLearner:
+    ids = torch.arange(initial.num_trajectories)
+    return IncrementalLearner(
+        run_dir, initial, ids, cfg, train=calls.train, track=calls.track,
+        evaluate=calls.evaluate,
+        save_model=lambda m, s: {"weight": m.weight, "latent_dim": m.latent_dim},
+        load_model=lambda p: LeastSquaresModel(p["weight"], p["latent_dim"]))
+
+
+@pytest.fixture()
+def initial(tmp_path) -> TrajectoryDataset:
+    return _dataset(tmp_path / "d0", _rollout(torch.randn(6, 2, generator=torch.Generator()
+                                                          .manual_seed(0)), 0.5, 10, 0))
+
+
+def test_algorithm_grows_n_and_d_and_stops_on_track_converge(tmp_path, initial) -> None:
+    calls = Callables(t_sur=[10.0, 20.0, 15.0, 30.0])
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=5)
+    records = _learner(tmp_path / "run", initial, cfg, calls).run(progress=False)
+    # T(2) did not improve on T(1): stop there (TrackConverge), T(1) is returned
+    assert [r["latent_dim"] for r in records] == [4, 7, 10]
+    increment_rows = 5 + 9 + 9  # the failed robot keeps 5 of its 9 rows
+    steps = [r["dataset_steps"] for r in records]
+    assert steps == [len(initial), len(initial) + increment_rows,
+                     len(initial) + 2 * increment_rows]
+    assert [r["train"]["rows"] for r in records] == [s - n for s, n in zip(
+        steps, [6, 9, 12])]  # one transition fewer than rows per trajectory
+    learner = _learner(tmp_path / "run", initial, cfg, Callables([0.0]))
+    assert learner.converged and learner.best["iteration"] == 1
+    assert TrajectoryDataset.load(tmp_path / "run" / "increments").num_trajectories == 6
+
+
+@pytest.mark.parametrize("data_increment, dimension_increment", [(False, True), (True, False)])
+def test_ablation_switches(tmp_path, initial, data_increment, dimension_increment) -> None:
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=2,
+                            data_increment=data_increment,
+                            dimension_increment=dimension_increment)
+    records = _learner(tmp_path / "run", initial, cfg, Callables([1.0, 2.0, 3.0])).run(
+        progress=False)
+    dims = [r["latent_dim"] for r in records]
+    steps = [r["dataset_steps"] for r in records]
+    assert dims == ([4, 7, 10] if dimension_increment else [4, 4, 4])
+    assert (steps[0] == steps[-1]) == (not data_increment)
+
+
+@pytest.mark.parametrize("fail_on", ["train2", "track2", "train3"])
+def test_interrupted_run_resumes_to_the_same_result(tmp_path, initial, fail_on) -> None:
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=3)
+    reference = _learner(tmp_path / "a", initial, cfg, Callables([1.0, 2.0, 3.0, 4.0])).run(
+        progress=False)
+    broken = Callables([1.0, 2.0, 3.0, 4.0], fail_on=fail_on)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        _learner(tmp_path / "b", initial, cfg, broken).run(progress=False)
+    # the restarted run must not re-track what was saved, nor append D_incre twice
+    resumed_calls = Callables([1.0, 2.0, 3.0, 4.0])
+    resumed_calls.calls["track"] = broken.calls["track"] - (1 if fail_on.startswith("track")
+                                                            else 0)
+    resumed = _learner(tmp_path / "b", initial, cfg, resumed_calls).run(progress=False)
+    # equal up to LAPACK's last-bit differences between calls
+    assert len(resumed) == len(reference)
+    for got, want in zip(resumed, reference):
+        assert _flat(got) == pytest.approx(_flat(want), rel=1e-9)
+    a = TrajectoryDataset.load(tmp_path / "a" / "increments")
+    b = TrajectoryDataset.load(tmp_path / "b" / "increments")
+    assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
+
+
+def test_a_changed_config_is_refused(tmp_path, initial) -> None:
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=1)
+    _learner(tmp_path / "run", initial, cfg, Callables([1.0, 2.0])).run(progress=False)
+    with pytest.raises(TkoopConfigError, match="another configuration"):
+        _learner(tmp_path / "run", initial, IncrementalConfig(latent_dim=5), Callables([1.0]))
+
+
+def test_truncate_and_union(tmp_path, initial) -> None:
+    first = len(initial)
+    initial.extend(_rollout(torch.zeros(2, 2), 1.0, 4, 1))
+    initial.truncate(first)
+    assert len(initial) == first and initial.num_trajectories == 6
+    with pytest.raises(TkoopDataError, match="chunk boundary"):
+        initial.truncate(first - 3)
+    other = _dataset(tmp_path / "other", _rollout(torch.ones(2, 2), 1.0, 4, 2))
+    union = TrajectoryUnion([(initial, len(initial)), (other, len(other))])
+    ids = union.rows.get("traj_id")
+    assert len(union) == first + 10 and torch.unique(ids).tolist() == list(range(8))
+    torch.testing.assert_close(union.rows.get("state")[first:], other.rows.get("state"))
+    sample = union.replay_buffer(3, 4).sample()
+    assert sample.batch_size == torch.Size([4, 3])
+    assert bool((sample.get("traj_id") == sample.get("traj_id")[:, :1]).all())

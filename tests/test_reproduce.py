@@ -1,0 +1,100 @@
+"""The one-command reproduction at tiny scale: every stage and output, and SIGKILL resume.
+
+Runs ``recipes/reproduce/reproduce.py`` in subprocesses on the real Go2 (committed walking
+policy, real MuJoCo tracking, real training), with counts small enough for the test suite.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TINY = ['datasets.overrides=["initial.num_trajectories=64","initial.num_envs=64",'
+        '"initial.length=40","references.num_trajectories=12","references.num_envs=12",'
+        '"references.length=120"]',
+        "eval_references=4", "increment_offsets=[0,20]", "algorithm.max_iterations=2",
+        "algorithm.latent_increment=10", "train.epochs=1", "model.latent_dim=40",
+        "model.hidden=32", "model.nndm_hidden=32", "tracking.steps=60", "progress=false",
+        "threads=1"]
+OUTPUTS = ("metrics.json", "table.md", "table.csv", "kstep.md", "kstep.csv", "kstep.png",
+           "tracking.png", "iterations.csv")
+
+
+def _run(out: pathlib.Path, data: pathlib.Path, *extra: str, kill_at: str | None = None
+         ) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    env.pop("TKOOP_KILL_AT", None)
+    if kill_at:
+        env["TKOOP_KILL_AT"] = kill_at
+    return subprocess.run([sys.executable, str(ROOT / "recipes/reproduce/reproduce.py"),
+                           f"out_dir={out}", f"datasets.out_dir={data}",
+                           f"hydra.run.dir={out}/hydra", *TINY, *extra],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+
+
+def _strip(metrics: dict) -> dict:
+    """metrics.json without wall times."""
+    if isinstance(metrics, dict):
+        return {k: _strip(v) for k, v in metrics.items()
+                if "seconds" not in k}
+    return metrics
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory) -> pathlib.Path:
+    return tmp_path_factory.mktemp("tiny-data")
+
+
+def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "protocols=[0.0,1.0]")
+    assert run.returncode == 0, run.stderr[-3000:]
+    for name in OUTPUTS:
+        assert (tmp_path / name).is_file(), name
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    rows = metrics["rows"]
+    assert set(rows) == {"incremental", "no_data_increment", "no_dim_increment", "dkrl",
+                         "dkac", "dkuc", "nndm", "replay", "ppo"}
+    assert rows["incremental"]["latent_dims"][:2] == [40, 50]
+    assert set(rows["no_dim_increment"]["latent_dims"]) == {40}
+    steps = rows["no_data_increment"]["dataset_steps"]
+    assert len(set(steps)) == 1 and rows["incremental"]["dataset_steps"][1] > steps[0]
+    for row in ("incremental", "dkrl", "nndm"):
+        assert set(rows[row]["E_pre"]) == {"1", "3", "6", "9", "12", "15"}
+    for row in rows.values():
+        assert set(row["tracking"]) == {"0.0", "1.0"}
+        for m in row["tracking"].values():
+            assert 0 <= m["T_sur"] <= 60 and m["E_JrPE"] >= 0
+    # the open-loop replay of the reference actions survives far longer than 1-epoch models
+    assert rows["replay"]["tracking"]["0.0"]["T_sur"] > 30
+    table = (tmp_path / "table.md").read_text()
+    assert "Ours w/o Data.I." in table and "held-out, push 1.0" in table
+    assert "increment refs, plain" in table
+    logs = list((tmp_path / "runs" / "incremental" / "logs").rglob("*.csv"))
+    assert logs, "the CSV log of the incremental run is missing"
+
+
+def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -> None:
+    """Killed after training T(1), after tracking T(1) and after appending D_incre(2),
+    each time before the result was saved; the resumed run equals an uninterrupted one."""
+    small = ("rows=[incremental]", "reference_rows=[]", "protocols=[0.0]")
+    reference = _run(tmp_path / "a", data_dir, *small)
+    assert reference.returncode == 0, reference.stderr[-3000:]
+    for kill_at in ("train:1", "track:1", "extend:2"):
+        killed = _run(tmp_path / "b", data_dir, *small, kill_at=kill_at)
+        assert killed.returncode == -signal.SIGKILL, (kill_at, killed.stderr[-2000:])
+    resumed = _run(tmp_path / "b", data_dir, *small)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert _strip(b) == _strip(a)
+    inc_a = json.loads((tmp_path / "a/runs/incremental/increments/metadata.json").read_text())
+    inc_b = json.loads((tmp_path / "b/runs/incremental/increments/metadata.json").read_text())
+    assert inc_b["num_steps"] == inc_a["num_steps"]
+    assert [c["sha256"] for c in inc_b["chunks"]] == [c["sha256"] for c in inc_a["chunks"]]
