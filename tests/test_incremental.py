@@ -160,6 +160,32 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, initial, fail_on) 
     assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
 
 
+def test_patience_lets_the_loop_pass_a_dip(tmp_path, initial) -> None:
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=5, patience=2)
+    records = _learner(tmp_path / "run", initial, cfg,
+                       Callables([10.0, 5.0, 20.0, 15.0, 12.0, 30.0])).run(progress=False)
+    # 5 < 10 is one dip (patience 2 goes on), 20 improves, 15 and 12 do not: stop after T(4)
+    assert len(records) == 5
+    learner = _learner(tmp_path / "run", initial, cfg, Callables([0.0]))
+    assert learner.converged and learner.best["iteration"] == 2
+
+
+def test_bootstrap_shares_iterations(tmp_path, initial) -> None:
+    first = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=3)
+    source = _learner(tmp_path / "a", initial, first, Callables([10.0, 20.0, 15.0]))
+    source.run(progress=False)
+    assert len(source.records) == 3
+    longer = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=3, patience=4)
+    calls = Callables([10.0, 20.0, 15.0, 25.0])
+    calls.calls["track"] = 3  # the three trackings already done by the source run
+    target = _learner(tmp_path / "b", initial, longer, calls)
+    target.bootstrap(source, iterations=3)
+    records = target.run(progress=False)
+    assert [r["latent_dim"] for r in records] == [4, 7, 10, 13]
+    assert calls.calls["train"] == 1  # only T(3) was trained
+    assert records[3]["dataset_steps"] == records[2]["dataset_steps"] + 23
+
+
 def test_a_changed_config_is_refused(tmp_path, initial) -> None:
     cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=1)
     _learner(tmp_path / "run", initial, cfg, Callables([1.0, 2.0])).run(progress=False)

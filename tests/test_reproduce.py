@@ -98,3 +98,13 @@ def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -
     inc_b = json.loads((tmp_path / "b/runs/incremental/increments/metadata.json").read_text())
     assert inc_b["num_steps"] == inc_a["num_steps"]
     assert [c["sha256"] for c in inc_b["chunks"]] == [c["sha256"] for c in inc_a["chunks"]]
+
+
+def test_wandb_offline_run_per_method_grouped_by_suite(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "rows=[dkuc]", "reference_rows=[]", "protocols=[0.0]",
+               "wandb.enabled=true", "wandb.mode=offline")
+    assert run.returncode == 0, run.stderr[-3000:]
+    runs = list((tmp_path / "runs" / "dkuc" / "logs").rglob("offline-run-*"))
+    assert runs, "no offline wandb run was written"
+    config = next(runs[0].rglob("config.yaml")).read_text()
+    assert "flat-go2" in config

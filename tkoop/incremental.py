@@ -76,11 +76,13 @@ class IncrementalConfig:
     data_increment: bool = True  # False: ablation "w/o Data.I." (Section 4.4)
     dimension_increment: bool = True  # False: ablation "w/o Dim.I." (Section 4.5)
     min_improvement: float = 0.0  # TrackConverge: T_sur(j) must exceed T_sur(j-1) by more
+    patience: int = 1  # TrackConverge after this many iterations without improvement (paper: 1)
 
     def validate(self) -> None:
-        if self.latent_dim < 1 or self.latent_increment < 0 or self.max_iterations < 0:
+        if self.latent_dim < 1 or self.latent_increment < 0 or self.max_iterations < 0 \
+                or self.patience < 1:
             raise TkoopConfigError("latent_dim >= 1, latent_increment >= 0 and "
-                                   "max_iterations >= 0 are required")
+                                   "max_iterations >= 0 and patience >= 1 are required")
 
 
 TrainFn = Callable[[int, TrajectoryUnion, torch.Tensor], tuple[nn.Module, dict]]
@@ -114,7 +116,9 @@ class IncrementalLearner:
         state = self.dir / "state.json"
         if state.is_file():
             saved = json.loads(state.read_text())
-            if saved["config"] != asdict(cfg) or saved["initial_steps"] != len(initial):
+            # fields added after a run was started take their defaults (the old behaviour)
+            saved_cfg = {**asdict(IncrementalConfig()), **saved["config"]}
+            if saved_cfg != asdict(cfg) or saved["initial_steps"] != len(initial):
                 raise TkoopConfigError(
                     f"{self.dir} holds a run with another configuration ({saved['config']}, "
                     f"D(0) of {saved['initial_steps']} rows): pick a new run directory, or "
@@ -124,12 +128,18 @@ class IncrementalLearner:
     # ------------------------------------------------------------------ public
     @property
     def converged(self) -> bool:
-        """TrackConverge fired, or the iteration budget is spent."""
+        """TrackConverge fired (none of the last ``patience`` iterations improved T_sur on
+        the best before them), or the iteration budget is spent."""
         if not self.records:
             return False
         if len(self.records) > self.cfg.max_iterations:
             return True
-        return len(self.records) >= 2 and not self._improved(self.records[-1], self.records[-2])
+        p = self.cfg.patience
+        if len(self.records) <= p:
+            return False
+        before = max(r["increment_T_sur"] for r in self.records[:-p])
+        return not any(r["increment_T_sur"] > before + self.cfg.min_improvement
+                       for r in self.records[-p:])
 
     @property
     def best(self) -> dict:
@@ -143,18 +153,30 @@ class IncrementalLearner:
     def model(self, iteration: int) -> nn.Module:
         return self._load_model(load_checkpoint(self._model_path(iteration)))
 
-    def bootstrap(self, other: "IncrementalLearner") -> None:
-        """Starts from ``other``'s T(0) (same n(0), D(0), seed): the ablations share it."""
+    def bootstrap(self, other: "IncrementalLearner", iterations: int = 1) -> None:
+        """Starts from ``other``'s first ``iterations`` iterations (models, tracking data,
+        D_incre, records): the ablations share T(0) (same n(0), D(0), seed); a run with
+        another stopping rule shares every iteration the two have in common."""
         if self.records or not other.records:
             return
-        for kind in ("models", "tracking"):
-            source = other.dir / kind / "T0.pt"
-            if source.is_file():
-                (self.dir / kind).mkdir(exist_ok=True)
-                shutil.copyfile(source, self.dir / kind / "T0.pt")
-        self.records = [dict(other.records[0], increment_steps=0)]
+        copied = other.records[:iterations]
+        for record in copied:
+            for kind in ("models", "tracking"):
+                source = other.dir / kind / f"T{record['iteration']}.pt"
+                if source.is_file():
+                    (self.dir / kind).mkdir(exist_ok=True)
+                    shutil.copyfile(source, self.dir / kind / source.name)
+        if copied[-1]["increment_steps"] > 0:
+            shutil.copytree(other.dir / "increments", self.dir / "increments")
+            increments = TrajectoryDataset.load(self.dir / "increments")
+            increments.truncate(copied[-1]["increment_steps"])
+        self.records = [dict(r) for r in copied]
+        if not (self.cfg.data_increment and other.cfg.data_increment):
+            for r in self.records:
+                r["increment_steps"] = 0
         self._commit()
-        self._log(self.records[0])
+        for record in self.records:
+            self._log(record)
 
     def run(self, progress: bool = True) -> list[dict]:
         """Runs (or resumes) Algorithm 1 until TrackConverge or ``max_iterations``."""
@@ -247,9 +269,6 @@ class IncrementalLearner:
         if path.exists():  # killed inside TrajectoryDataset.create: nothing was committed
             shutil.rmtree(path)
         return None
-
-    def _improved(self, new: dict, old: dict) -> bool:
-        return new["increment_T_sur"] > old["increment_T_sur"] + self.cfg.min_improvement
 
     def _model_path(self, j: int) -> pathlib.Path:
         return self.dir / "models" / f"T{j}.pt"

@@ -21,7 +21,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from tkoop.data import TrajectoryDataset, TrajectoryUnion
-from tkoop.errors import TkoopDataError
+from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statistics
 from tkoop.metrics import kstep_prediction_error
 from tkoop.models.koopman import StateNormalizer
@@ -85,12 +85,26 @@ class ControlConfig:
     nndm_iterations: int = 1
 
 
+NORMALIZATIONS = ("current", "initial")
+
+
 class SuiteRunner:
-    """The callables of :class:`~tkoop.incremental.IncrementalLearner` for one method."""
+    """The callables of :class:`~tkoop.incremental.IncrementalLearner` for one method.
+
+    ``normalization``: ``"current"`` normalises each T(j) with the state statistics of its
+    own D(j) (the authors' code recomputes them every iteration); ``"initial"`` keeps D(0)'s
+    for every T(j), so that the MPC's Q = I on the normalised state weighs the same physical
+    errors in every iteration.
+    """
 
     def __init__(self, suite: Suite, method: str, model_cfg: MethodConfig,
                  train_cfg: TrainConfig, tracking: TrackingConfig, control: ControlConfig,
-                 ks: tuple[int, ...] = (1, 3, 6, 9, 12, 15), progress: bool = False) -> None:
+                 ks: tuple[int, ...] = (1, 3, 6, 9, 12, 15), progress: bool = False,
+                 normalization: str = "current") -> None:
+        if normalization not in NORMALIZATIONS:
+            raise TkoopConfigError(f"normalization must be one of {NORMALIZATIONS}, got "
+                                   f"{normalization!r}")
+        self.normalization = normalization
         self.suite, self.method, self.model_cfg = suite, method, model_cfg
         self.train_cfg, self.tracking, self.control = train_cfg, tracking, control
         self.ks, self.progress = ks, progress
@@ -100,6 +114,9 @@ class SuiteRunner:
     def train(self, latent_dim: int, data: TrajectoryUnion, traj_ids: torch.Tensor
               ) -> tuple[nn.Module, dict]:
         stats = dataset_statistics(data, traj_ids)
+        if self.normalization == "initial":
+            stats.update(state_mean=self.suite.normalizer.mean.clone(),
+                         state_std=self.suite.normalizer.std.clone())
         cfg = replace(self.model_cfg, latent_dim=latent_dim)
         result = train_world_model(
             lambda: build_model(self.method, self.state_dim, self.action_dim, cfg, stats,

@@ -48,12 +48,14 @@ from tkoop.suite import ControlConfig, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
 
-LABELS = {"incremental": "Ours", "no_data_increment": "Ours w/o Data.I.",
+LABELS = {"incremental": "Ours", "incremental_all": "Ours, all increments (no TrackConverge)",
+          "no_data_increment": "Ours w/o Data.I.",
           "no_dim_increment": "Ours w/o Dim.I.", "dkrl": "DKRL", "dkac": "DKAC",
           "dkuc": "DKUC", "nndm": "NNDM", "replay": "replay (reference actions)",
           "ppo": "ppo (reference policy)"}
 # row -> (model method, data increment, dimension increment, Algorithm 1 iterations?)
 ROWS = {"incremental": ("incremental", True, True, True),
+        "incremental_all": ("incremental", True, True, True),
         "no_data_increment": ("incremental", False, True, True),
         "no_dim_increment": ("incremental", True, False, True),
         "dkrl": ("dkrl", False, False, False), "dkac": ("dkac", False, False, False),
@@ -85,7 +87,8 @@ def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
 def runner_for(cfg: DictConfig, suite, method: str) -> SuiteRunner:
     return SuiteRunner(suite, method, MethodConfig(**cfg.model), TrainConfig(**cfg.train),
                        TrackingConfig(**cfg.tracking), ControlConfig(**cfg.control),
-                       ks=tuple(cfg.ks), progress=bool(cfg.progress))
+                       ks=tuple(cfg.ks), progress=bool(cfg.progress),
+                       normalization=str(cfg.get("normalization", "current")))
 
 
 def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
@@ -96,7 +99,10 @@ def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
                                 latent_increment=int(cfg.algorithm.latent_increment),
                                 max_iterations=int(cfg.algorithm.max_iterations) if iterate
                                 else 0, data_increment=data_inc, dimension_increment=dim_inc,
-                                min_improvement=float(cfg.algorithm.min_improvement))
+                                min_improvement=float(cfg.algorithm.min_improvement),
+                                patience=(int(cfg.algorithm.max_iterations) + 1
+                                          if row == "incremental_all"
+                                          else int(cfg.algorithm.patience)))
         runner = runner_for(cfg, suite, method)
         learner = IncrementalLearner(
             runs / row, suite.initial, suite.train_ids, inc, train=runner.train,
@@ -104,7 +110,8 @@ def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
             save_model=lambda model, summary, m=method: model_payload(m, model),
             load_model=load_model, loggers=loggers_for(cfg, runs / row, row), name=row)
         if row != "incremental" and iterate and "incremental" in learners:
-            learner.bootstrap(learners["incremental"])
+            shared = len(learners["incremental"].records) if row == "incremental_all" else 1
+            learner.bootstrap(learners["incremental"], iterations=shared)
         start = time.perf_counter()
         learner.run()
         print(f"stage world models / {row}: {len(learner.records)} iteration(s), best T"

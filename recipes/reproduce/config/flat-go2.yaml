@@ -13,7 +13,8 @@ datasets:
   config_name: flat-go2      # recipes/datasets/config/<name>.yaml
   out_dir: data/${suite}/${scale}
   overrides: []
-rows: [incremental, no_data_increment, no_dim_increment, dkrl, dkac, dkuc, nndm]
+rows: [incremental, no_data_increment, no_dim_increment, dkrl, dkac, dkuc, nndm,
+       incremental_all]      # incremental_all: Algorithm 1 without TrackConverge (diagnostic)
 reference_rows: [replay, ppo]
 protocols: [0.0, 0.5, 1.0, 2.0]   # push kick sizes [m/s]; 0 = plain (noisy start only)
 held_out: 0.1                # share of D(0) trajectories kept for E_pre(k)
@@ -22,10 +23,13 @@ eval_references: 64          # held out of R: evaluation only, never in D_incre
 increment_references: null   # null: all other references feed D_incre
 increment_offsets: [0, 150]  # each increment reference tracked from start 20 and 170
 eps_fail: null               # null: Table 4
+normalization: current       # current: each T(j) on D(j)'s state statistics (authors' code);
+                             # initial: D(0)'s for every T(j) (a fixed MPC cost)
 algorithm:
   latent_increment: 100      # delta_n (Appendix E.3)
   max_iterations: 2          # increments after T(0); the paper: until TrackConverge
   min_improvement: 0.0       # TrackConverge: stop when T_sur does not grow
+  patience: 1                # non-improving iterations before TrackConverge (paper: 1)
 model:
   latent_dim: 384            # n(0) (Table 5)
   hidden: 256
@@ -60,3 +64,6 @@ wandb:
   mode: offline
 progress: true
 threads: 2
+hydra:
+  run:
+    dir: ${out_dir}/hydra
