@@ -60,7 +60,7 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     rows = metrics["rows"]
     assert set(rows) == {"incremental", "no_data_increment", "no_dim_increment", "dkrl",
-                         "dkac", "dkuc", "nndm", "replay", "ppo"}
+                         "dkac", "dkuc", "nndm", "incremental_all", "replay", "ppo"}
     assert rows["incremental"]["latent_dims"][:2] == [40, 50]
     assert set(rows["no_dim_increment"]["latent_dims"]) == {40}
     steps = rows["no_data_increment"]["dataset_steps"]
@@ -106,5 +106,19 @@ def test_wandb_offline_run_per_method_grouped_by_suite(tmp_path, data_dir) -> No
     assert run.returncode == 0, run.stderr[-3000:]
     runs = list((tmp_path / "runs" / "dkuc" / "logs").rglob("offline-run-*"))
     assert runs, "no offline wandb run was written"
-    config = next(runs[0].rglob("config.yaml")).read_text()
-    assert "flat-go2" in config
+    record = next(runs[0].glob("run-*.wandb")).read_bytes()
+    assert b"flat-go2-dkuc-seed0" in record  # one run per (suite, method, seed)
+    assert b"E_pre/1" in record
+    assert b"eval_tracking/T_sur" in record
+    debug = (runs[0].parent / "debug.log").read_text()
+    assert "'suite': 'flat-go2'" in debug
+
+
+def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
+    small = ("rows=[nndm]", "reference_rows=[]", "protocols=[0.0]")
+    assert _run(tmp_path, data_dir, *small).returncode == 0
+    changed = _run(tmp_path, data_dir, *small, "train.epochs=2")
+    assert changed.returncode != 0 and "train differ" in changed.stderr
+    more_rows = _run(tmp_path, data_dir, "rows=[nndm,dkuc]", "reference_rows=[]",
+                     "protocols=[0.0]")
+    assert more_rows.returncode == 0, more_rows.stderr[-2000:]

@@ -35,6 +35,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
 from tkoop.data.dataset import _write_json_atomic
+from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner
 from tkoop.methods import MethodConfig, load_model, model_payload
 from tkoop.reporting import (
@@ -70,6 +71,27 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
                     f"--config-name={cfg.datasets.config_name}", f"out_dir={data}",
                     f"policy={hydra.utils.to_absolute_path(cfg.policy)}",
                     f"hydra.run.dir={data}/hydra", *cfg.datasets.overrides], check=True)
+
+
+# config keys that do not change any result: a resumed run may differ in these only
+FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "hydra")
+
+
+def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
+    """Refuses to resume ``runs`` with settings that would change its results (a new model
+    size or epoch count would otherwise silently reuse the old checkpoints); adding rows
+    is allowed."""
+    settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
+                if k not in FREE_KEYS}
+    path = runs / "settings.json"
+    if path.is_file():
+        saved = json.loads(path.read_text())
+        changed = sorted(k for k in set(saved) | set(settings) if saved.get(k) != settings.get(k))
+        if changed:
+            raise TkoopConfigError(
+                f"{runs} was made with other settings ({', '.join(changed)} differ); choose "
+                f"another out_dir, or delete {runs} to start over")
+    _write_json_atomic(path, settings)
 
 
 def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
@@ -215,6 +237,7 @@ def main(cfg: DictConfig) -> None:
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = out / "runs"
     runs.mkdir(parents=True, exist_ok=True)
+    check_settings(cfg, runs)
     seconds = {}
     start = time.perf_counter()
     build_datasets(cfg, root)
