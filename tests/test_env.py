@@ -8,11 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import ALL_ROBOTS
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs
 
-from conftest import ALL_ROBOTS
 from tkoop import TkoopConfigError, TkoopDataError
 from tkoop.envs import LeggedEnv, LeggedEnvConfig
 

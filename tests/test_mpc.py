@@ -135,8 +135,9 @@ def _exact_linear(cls=None, **kw):
 
 
 def test_mpc_policy_recovers_the_actions_behind_a_reachable_reference() -> None:
-    from tkoop.control.policy import KoopmanMPCPolicy, as_policy_module
     from tensordict import TensorDict
+
+    from tkoop.control.policy import KoopmanMPCPolicy, as_policy_module
     from tkoop.models import LocalKoopmanModel
 
     for cls in (None, LocalKoopmanModel):

@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 import pytest
-
 from conftest import ALL_ROBOTS
+
 from tkoop import TkoopConfigError, TkoopModelError
 from tkoop.robots import ROBOTS, RoughTerrainConfig, get_robot_spec, load_robot
 from tkoop.robots.loading import _drop_missing_visual_meshes

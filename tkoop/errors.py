@@ -33,10 +33,10 @@ class TkoopSimulationError(TkoopError, RuntimeError):
 
 
 __all__ = [
-    "TkoopError",
     "TkoopConfigError",
     "TkoopDataError",
+    "TkoopError",
     "TkoopModelError",
-    "TkoopSolverError",
     "TkoopSimulationError",
+    "TkoopSolverError",
 ]

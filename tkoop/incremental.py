@@ -53,7 +53,7 @@ import torch
 from torch import nn
 
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
-from tkoop.data.dataset import _write_json_atomic
+from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.rl.checkpoint import load_checkpoint, save_checkpoint
 
@@ -153,7 +153,7 @@ class IncrementalLearner:
     def model(self, iteration: int) -> nn.Module:
         return self._load_model(load_checkpoint(self._model_path(iteration)))
 
-    def bootstrap(self, other: "IncrementalLearner", iterations: int = 1) -> None:
+    def bootstrap(self, other: IncrementalLearner, iterations: int = 1) -> None:
         """Starts from ``other``'s first ``iterations`` iterations (models, tracking data,
         D_incre, records): the ablations share T(0) (same n(0), D(0), seed); a run with
         another stopping rule shares every iteration the two have in common."""
@@ -274,7 +274,7 @@ class IncrementalLearner:
         return self.dir / "models" / f"T{j}.pt"
 
     def _commit(self) -> None:
-        _write_json_atomic(self.dir / "state.json", {
+        write_json_atomic(self.dir / "state.json", {
             "name": self.name, "config": asdict(self.cfg), "initial_steps": len(self.initial),
             "records": self.records})
 

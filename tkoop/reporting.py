@@ -14,10 +14,10 @@ import pathlib
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
+import matplotlib.pyplot as plt
+import torch
 
-from tkoop.metrics import METRICS  # noqa: E402
+from tkoop.metrics import METRICS
 
 
 def _write(out_stem: pathlib.Path, title: str, header: list[str], rows: list[list],

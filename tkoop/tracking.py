@@ -136,7 +136,7 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
         raise TkoopDataError(f"references of {length} steps are too short for start "
                              f"{cfg.start_index} + {cfg.steps} steps")
     last = length - 1
-    window_index = lambda t: torch.clamp(torch.arange(t + 1, t + 1 + cfg.horizon), max=last)  # noqa: E731
+    window_index = lambda t: torch.clamp(torch.arange(t + 1, t + 1 + cfg.horizon), max=last)
     qpos, qvel = start_state(env, refs, cfg.start_index)
     td = env.reset(TensorDict(qpos=qpos, qvel=qvel, command=refs["command"][:, cfg.start_index],
                               batch_size=[n]), set_state=True)

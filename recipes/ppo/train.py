@@ -20,20 +20,20 @@ import hydra
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import torch  # noqa: E402
-from omegaconf import DictConfig, OmegaConf  # noqa: E402
-from torchrl.collectors import Collector  # noqa: E402
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer  # noqa: E402
-from torchrl.data.replay_buffers import SamplerWithoutReplacement  # noqa: E402
-from torchrl.objectives import ClipPPOLoss  # noqa: E402
-from torchrl.objectives.value import GAE  # noqa: E402
-from torchrl.record.loggers import get_logger  # noqa: E402
-from tqdm import tqdm  # noqa: E402
+import matplotlib.pyplot as plt
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers import SamplerWithoutReplacement
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from torchrl.record.loggers import get_logger
+from tqdm import tqdm
 
-from tkoop.policies import gaussian_kl, make_walking_actor_critic  # noqa: E402
-from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
-from tkoop.rl.ppo import adapt_learning_rate, make_env, nan_guard  # noqa: E402
+from tkoop.policies import gaussian_kl, make_walking_actor_critic
+from tkoop.rl import load_checkpoint, save_checkpoint
+from tkoop.rl.ppo import adapt_learning_rate, make_env, nan_guard
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

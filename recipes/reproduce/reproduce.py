@@ -34,7 +34,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
-from tkoop.data.dataset import _write_json_atomic
+from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner
 from tkoop.methods import MethodConfig, load_model, model_payload
@@ -44,6 +44,7 @@ from tkoop.reporting import (
     write_kstep_table,
     write_tracking_table,
 )
+from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
 from tkoop.suite import ControlConfig, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
@@ -91,7 +92,7 @@ def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
             raise TkoopConfigError(
                 f"{runs} was made with other settings ({', '.join(changed)} differ); choose "
                 f"another out_dir, or delete {runs} to start over")
-    _write_json_atomic(path, settings)
+    write_json_atomic(path, settings)
 
 
 def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
@@ -148,7 +149,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
     for row in list(cfg.rows) + list(cfg.reference_rows):
         path = runs / "tracking" / f"{row}.pt"
         if path.is_file():
-            results[row] = torch.load(path, weights_only=False)
+            results[row] = load_checkpoint(path)
             continue
         start = time.perf_counter()
         runner = runner_for(cfg, suite, ROWS.get(row, ("incremental",))[0])
@@ -174,10 +175,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
             tracked = runner.track(model, suite.increment_refs, 0.0, controller)
             out["increment"] = {k: v for k, v in tracked["metrics"].items() if k != "per_robot"}
         out["seconds"] = time.perf_counter() - start
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        torch.save(out, tmp)
-        tmp.replace(path)
+        save_checkpoint(path, out)
         results[row] = out
         print(f"stage tracking / {row}: T_sur held-out plain {out['eval']['0.0']['T_sur']:.1f}, "
               f"increment refs {out['increment']['T_sur']:.1f} ({out['seconds']:.0f} s)")
@@ -227,7 +225,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
                          eval_T_sur=[x["eval_T_sur"] for x in learners[row].records],
                          train_seconds=sum(x["seconds"] for x in learners[row].records))
         metrics["rows"][row] = entry
-    _write_json_atomic(out / "metrics.json", metrics)
+    write_json_atomic(out / "metrics.json", metrics)
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

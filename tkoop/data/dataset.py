@@ -82,7 +82,7 @@ def _chunk_sha256(rows: TensorDict) -> str:
     return digest.hexdigest()
 
 
-def _write_json_atomic(path: pathlib.Path, payload: dict) -> None:
+def write_json_atomic(path: pathlib.Path, payload: dict) -> None:
     fd, tmp = tempfile.mkstemp(prefix=".metadata.", suffix=".tmp", dir=path.parent)
     with os.fdopen(fd, "w") as handle:
         json.dump(payload, handle, indent=1)
@@ -238,7 +238,7 @@ class TrajectoryDataset:
         return mean.float(), std.float()
 
     def _commit(self) -> None:
-        _write_json_atomic(self.path / "metadata.json", asdict(self.meta))
+        write_json_atomic(self.path / "metadata.json", asdict(self.meta))
 
     # ------------------------------------------------------------------ access
     @property

@@ -140,7 +140,7 @@ class KoopmanModel(nn.Module):
         return {"state_dim": self.state_dim, "action_dim": self.action_dim,
                 "latent_dim": self.latent_dim, "hidden": self.hidden, "blocks": self.blocks}
 
-    def lift(self, delta_n: int, *, warm_start: bool = False) -> "KoopmanModel":
+    def lift(self, delta_n: int, *, warm_start: bool = False) -> KoopmanModel:
         """The next iteration's model with latent dimension n + delta_n (Algorithm 1).
 
         Default: a fresh model (the authors retrain from scratch every iteration). With
@@ -174,7 +174,7 @@ class KoopmanModel(nn.Module):
     def _extra_init(self) -> dict:
         return {}
 
-    def _warm_start_extra(self, new: "KoopmanModel") -> None:
+    def _warm_start_extra(self, new: KoopmanModel) -> None:
         pass
 
 
@@ -261,7 +261,7 @@ class LocalKoopmanModel(KoopmanModel):
         k = self.cluster(x_bar)
         return self.A_k[k], self.B_k[k]
 
-    def lift(self, delta_n: int, *, warm_start: bool = False) -> "LocalKoopmanModel":
+    def lift(self, delta_n: int, *, warm_start: bool = False) -> LocalKoopmanModel:
         new = super().lift(delta_n, warm_start=False)
         new.gmm.load_state_dict(self.gmm.state_dict())
         if warm_start:

@@ -91,7 +91,7 @@ def _urdf_text(source: UrdfSource, model_path: str | None) -> tuple[str, str]:
     if re.match(r"^[a-z]+://", where):
         url = where if where.endswith(".urdf") else where.rstrip("/") + "/" + source.filename
         try:
-            with urllib.request.urlopen(url, timeout=30) as response:  # noqa: S310
+            with urllib.request.urlopen(url, timeout=30) as response:
                 return response.read().decode(), url
         except OSError as exc:
             raise TkoopModelError(f"cannot download URDF {url}: {exc}; "
