@@ -122,3 +122,20 @@ def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
     more_rows = _run(tmp_path, data_dir, "rows=[nndm,dkuc]", "reference_rows=[]",
                      "protocols=[0.0]")
     assert more_rows.returncode == 0, more_rows.stderr[-2000:]
+
+
+@pytest.mark.parametrize("normalization", ["initial", "current"])
+def test_normalization_switch(tmp_path, data_dir, normalization) -> None:
+    """'initial': every T(j) keeps D(0)'s state statistics; 'current': T(1) takes D(1)'s."""
+    import torch
+
+    from tkoop.rl import load_checkpoint
+
+    run = _run(tmp_path, data_dir, "rows=[no_dim_increment]", "reference_rows=[]",
+               "protocols=[0.0]", "algorithm.max_iterations=1",
+               f"normalization={normalization}")
+    assert run.returncode == 0, run.stderr[-3000:]
+    models = tmp_path / "runs" / "no_dim_increment" / "models"
+    mean = [load_checkpoint(models / f"T{j}.pt")["state_dict"]["normalizer.mean"]
+            for j in (0, 1)]
+    assert torch.equal(mean[0], mean[1]) == (normalization == "initial")
