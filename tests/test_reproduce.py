@@ -27,13 +27,13 @@ OUTPUTS = ("metrics.json", "table.md", "table.csv", "kstep.md", "kstep.csv", "ks
            "tracking.png", "iterations.csv")
 
 
-def _run(out: pathlib.Path, data: pathlib.Path, *extra: str, kill_at: str | None = None
-         ) -> subprocess.CompletedProcess:
+def _run(out: pathlib.Path, data: pathlib.Path, *extra: str, kill_at: str | None = None,
+         script: str = "recipes/reproduce/reproduce.py") -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("TKOOP_KILL_AT", None)
     if kill_at:
         env["TKOOP_KILL_AT"] = kill_at
-    return subprocess.run([sys.executable, str(ROOT / "recipes/reproduce/reproduce.py"),
+    return subprocess.run([sys.executable, str(ROOT / script),
                            f"out_dir={out}", f"datasets.out_dir={data}",
                            f"hydra.run.dir={out}/hydra", *TINY, *extra],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
@@ -139,3 +139,12 @@ def test_normalization_switch(tmp_path, data_dir, normalization) -> None:
     mean = [load_checkpoint(models / f"T{j}.pt")["state_dict"]["normalizer.mean"]
             for j in (0, 1)]
     assert torch.equal(mean[0], mean[1]) == (normalization == "initial")
+
+
+def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "algorithm.max_iterations=1",
+               script="recipes/incremental/train.py")
+    assert run.returncode == 0, run.stderr[-3000:]
+    rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
+    assert list(rows) == ["incremental"] and list(rows["incremental"]["tracking"]) == ["0.0"]
+    assert rows["incremental"]["latent_dims"][0] == 40
