@@ -167,7 +167,9 @@ class IncrementalLearner:
                     (self.dir / kind).mkdir(exist_ok=True)
                     shutil.copyfile(source, self.dir / kind / source.name)
         if copied[-1]["increment_steps"] > 0:
-            shutil.copytree(other.dir / "increments", self.dir / "increments")
+            # dirs_exist_ok: a bootstrap killed before its commit is simply redone
+            shutil.copytree(other.dir / "increments", self.dir / "increments",
+                            dirs_exist_ok=True)
             increments = TrajectoryDataset.load(self.dir / "increments")
             increments.truncate(copied[-1]["increment_steps"])
         self.records = [dict(r) for r in copied]
