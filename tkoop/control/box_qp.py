@@ -96,8 +96,9 @@ class BoxQP:
         ``mixed_precision``): every ``check_every`` iterations the active set (z at a bound)
         is read, and where it has not changed since the last check (or since the warm start)
         the rows are polished in full precision (:meth:`_polish_active`); rows whose polished
-        point meets the KKT conditions to ``kkt_tol`` are done. (2) Rows still open after ``fast_iter`` iterations continue in
-        full precision with OSQP's residual stop and the CG polish (the former path).
+        point meets the KKT conditions to ``kkt_tol`` are done. (2) Rows still open after
+        ``fast_iter`` iterations continue in full precision with OSQP's residual stop and the
+        dual-based polish.
         """
         if q.ndim != 2 or q.shape[1] != self.hessian.shape[0]:
             raise TkoopConfigError(f"q must be (N, {self.hessian.shape[0]}), got {tuple(q.shape)}")
@@ -116,7 +117,7 @@ class BoxQP:
             row_lo = lo if lo.ndim == 1 else lo[rows]
             row_hi = hi if hi.ndim == 1 else hi[rows]
             z_r, w_r, extra = self._admm(q[rows], z[rows], w[rows], row_lo, row_hi,
-                                         self.hessian.dtype, self.max_iter)
+                                         self.max_iter)
             U_r, pol_r = self._polish(z_r, w_r, q[rows], row_lo, row_hi)
             U, z, w = U.index_copy(0, rows, U_r), z.index_copy(0, rows, z_r), \
                 w.index_copy(0, rows, w_r)
@@ -136,17 +137,14 @@ class BoxQP:
         done = torch.zeros(n, dtype=torch.bool, device=q.device)
         if self.fast_iter <= 0:
             return U, done, z, w, 0
-        inv, rho, alpha = self.inverse.to(dt), self.rho, self.alpha
+        inv = self.inverse.to(dt)
         lo_w, hi_w = lo.to(dt), hi.to(dt)
         z_w, w_w = z.to(dt), w.to(dt)
-        rho_inv, q_inv = rho * inv, -(q.to(dt) @ inv)  # x = (H + rho I)^-1 (rho (z - w) - q)
+        rho_inv, q_inv = self.rho * inv, -(q.to(dt) @ inv)
         previous = (z_w <= lo_w, z_w >= hi_w) if warm else None
         iterations = 0
         for iterations in range(1, self.fast_iter + 1):
-            x = torch.addmm(q_inv, z_w - w_w, rho_inv)
-            x_hat = torch.lerp(z_w, x, alpha)  # alpha x + (1 - alpha) z
-            z_w = torch.clamp(x_hat + w_w, lo_w, hi_w)
-            w_w.add_(x_hat).sub_(z_w)
+            _, z_w = self._step(z_w, w_w, q_inv, rho_inv, lo_w, hi_w)
             if iterations % self.check_every:
                 continue
             at_low, at_up = z_w <= lo_w, z_w >= hi_w
@@ -166,16 +164,22 @@ class BoxQP:
             previous = (at_low, at_up)
         return U, done, z_w.to(q.dtype), w_w.to(q.dtype), iterations
 
-    def _admm(self, q, z, w, lo, hi, dtype, max_iter):
+    def _step(self, z, w, q_inv, rho_inv, lo, hi):
+        """One ADMM iteration: x = (H + rho I)^-1 (rho (z - w) - q), over-relaxed
+        x_hat = alpha x + (1 - alpha) z, z+ = clamp(x_hat + w), w += x_hat - z+ (in place)."""
+        x = torch.addmm(q_inv, z - w, rho_inv)
+        x_hat = torch.lerp(z, x, self.alpha)
+        z_new = torch.clamp(x_hat + w, lo, hi)
+        w.add_(x_hat).sub_(z_new)
+        return x, z_new
+
+    def _admm(self, q, z, w, lo, hi, max_iter):
         """OSQP's ADMM with its primal/dual residual stop (the full-precision phase)."""
-        H, inv, rho, alpha = self.hessian.to(dtype), self.inverse.to(dtype), self.rho, self.alpha
-        rho_inv, q_inv = rho * inv, -(q @ inv)
+        H, rho = self.hessian, self.rho
+        rho_inv, q_inv = rho * self.inverse, -(q @ self.inverse)
         iterations = 0
         for iterations in range(1, max_iter + 1):
-            x = torch.addmm(q_inv, z - w, rho_inv)
-            x_hat = torch.lerp(z, x, alpha)
-            z_new = torch.clamp(x_hat + w, lo, hi)
-            w.add_(x_hat).sub_(z_new)
+            x, z_new = self._step(z, w, q_inv, rho_inv, lo, hi)
             if iterations % 10 == 0 or iterations == max_iter:
                 primal = (x - z_new).abs().amax(-1)
                 dual_res = rho * (z_new - z).abs().amax(-1)
