@@ -40,9 +40,8 @@ def main() -> None:
     drift[1, 60:] = torch.linspace(0, 0.5, steps - 60, dtype=torch.float64)  # robot 1 drifts
     measured, reference = trajectories(drift), trajectories(torch.zeros_like(drift))
     metrics = tracking_metrics(measured, reference, eps_fail=0.16, dt=0.02)
-    per_robot = metrics.pop("per_robot")
-    print({k: round(float(v), 4) for k, v in metrics.items()})
-    print("T_sur per robot:", per_robot["T_sur"].tolist())
+    print({k: round(float(v), 4) for k, v in metrics.summary.items() if not k.endswith("_ci")})
+    print("T_sur per robot:", metrics.per_robot["T_sur"].tolist())
 
 
 if __name__ == "__main__":

@@ -55,7 +55,7 @@ class Callables:
     def __init__(self, t_sur: list[float], fail_on: str | None = None) -> None:
         self.t_sur, self.fail_on, self.calls = t_sur, fail_on, {"train": 0, "track": 0}
 
-    def train(self, n: int, data: TrajectoryUnion, ids: torch.Tensor):
+    def train(self, n: int, data: TrajectoryUnion, ids: torch.Tensor, iteration: int = 0):
         self.calls["train"] += 1
         rows = data.rows[torch.isin(data.rows.get("traj_id"), ids)]
         same = rows.get("traj_id")[1:] == rows.get("traj_id")[:-1]

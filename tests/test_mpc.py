@@ -40,6 +40,97 @@ def test_backends_agree(box: float) -> None:
     assert (layers - clarabel).abs().max() <= 1e-4 * 2 * box
 
 
+@pytest.mark.parametrize("box", [20.0, 0.4])
+def test_smoothing_term_backends_agree(box: float) -> None:
+    """Eq. 5 plus sum_j ||u_j - u_{j-1}||_S^2: torch, Clarabel and cvxpylayers agree, and the
+    condensed cost equals the sum written out by hand."""
+    A, B, z0, x_ref = _problem(4)
+    lo, hi = -box * torch.ones(M_IN, dtype=torch.float64), box * torch.ones(M_IN,
+                                                                            dtype=torch.float64)
+    u_prev = torch.linspace(-0.3, 0.3, 4 * M_IN, dtype=torch.float64).reshape(4, M_IN)
+    S = torch.tensor([2.0, 0.5], dtype=torch.float64)
+    args = dict(**WEIGHTS, u_min=lo, u_max=hi, S=S, u_prev=u_prev)
+    ours = solve_mpc(A, B, z0, x_ref, **args)
+    clarabel = solve_mpc(A, B, z0, x_ref, **args, backend="cvxpy")
+    layers = solve_mpc(A, B, z0, x_ref, **args, backend="cvxpylayers")
+    assert (ours - clarabel).abs().max() <= 1e-4 * 2 * box
+    assert (layers - clarabel).abs().max() <= 1e-4 * 2 * box
+    plain = solve_mpc(A, B, z0, x_ref, **WEIGHTS, u_min=lo, u_max=hi)
+    steps = lambda U: torch.diff(torch.cat([u_prev[:, None], U], 1), dim=1)
+    # the smoothing term pulls the plan together: smaller input steps than without it
+    assert (steps(ours) ** 2 * S).sum() < 0.9 * (steps(plain) ** 2 * S).sum()
+    from tkoop.control import condense
+
+    mpc = condense(A, B, H, NX, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], S)
+    U = ours.reshape(4, -1)
+    x, by_hand = z0.clone(), torch.zeros(4, dtype=torch.float64)
+    for k in range(H):
+        x = x @ A.T + ours[:, k] @ B.T
+        w = WEIGHTS["F"] if k == H - 1 else WEIGHTS["Q"]
+        by_hand += ((x[:, :NX] - x_ref[:, k]) ** 2 * w).sum(-1)
+    by_hand += (ours ** 2 * WEIGHTS["R"]).sum((1, 2)) + (steps(ours) ** 2 * S).sum((1, 2))
+    torch.testing.assert_close(mpc.cost(U, z0, x_ref, u_prev), by_hand)
+
+
+def test_per_row_bounds_match_clarabel_and_their_gradient_finite_differences() -> None:
+    """LinearMPC.solve(u_min, u_max) with a different box per row: each row equals Clarabel
+    on that row's box, and dU/d(bound) matches central differences."""
+    A, B, z0, x_ref = _problem(5, batch=3)
+    lo = torch.tensor([[-0.2, -1.0], [-0.05, -0.3], [-2.0, 0.1]], dtype=torch.float64)
+    hi = torch.tensor([[0.3, 1.0], [0.05, 0.2], [2.0, 0.4]], dtype=torch.float64)
+    tight = {"polish_rtol": 1e-13, "kkt_tol": 1e-10}
+    wide = 10 * torch.ones(M_IN, dtype=torch.float64)
+    mpc = LinearMPC(A, B, NX, H, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], -wide, wide,
+                    **tight)
+    lo_g, hi_g = lo.clone().requires_grad_(True), hi.clone().requires_grad_(True)
+    U = mpc.solve(z0, x_ref, u_min=lo_g, u_max=hi_g)
+    for b in range(3):
+        row = solve_mpc(A, B, z0[b:b + 1], x_ref[b:b + 1], **WEIGHTS, u_min=lo[b],
+                        u_max=hi[b], backend="cvxpy")
+        assert (U[b:b + 1] - row).abs().max() <= 1e-6
+    assert bool((U.detach() >= lo[:, None] - 1e-9).all() and (U.detach() <= hi[:, None]
+                                                               + 1e-9).all())
+    weights = torch.linspace(0.5, 1.5, 3 * H * M_IN, dtype=torch.float64).reshape(3, H, M_IN)
+    (U * weights).sum().backward()
+    eps = 1e-6
+
+    def objective(low, high):
+        return float((mpc.solve(z0, x_ref, u_min=low, u_max=high) * weights).sum())
+
+    active = 0
+    for which, bound, grad in (("lo", lo, lo_g.grad), ("hi", hi, hi_g.grad)):
+        for b in range(3):
+            for j in range(M_IN):
+                plus, minus = bound.clone(), bound.clone()
+                plus[b, j] += eps
+                minus[b, j] -= eps
+                if which == "lo":
+                    numeric = (objective(plus, hi) - objective(minus, hi)) / (2 * eps)
+                else:
+                    numeric = (objective(lo, plus) - objective(lo, minus)) / (2 * eps)
+                assert float(grad[b, j]) == pytest.approx(numeric, rel=1e-4, abs=1e-6)
+                active += abs(numeric) > 1e-3
+    assert active >= 3  # the boxes bind: the check covers non-zero bound gradients
+
+
+def test_unconverged_solves_are_counted_and_feasible() -> None:
+    """With too few iterations the solver misses the KKT test: the rows are flagged and
+    counted, and the returned plan still lies in the box (the stated fallback)."""
+    A, B, z0, x_ref = _problem(6, batch=8)
+    lo, hi = -0.3 * torch.ones(M_IN, dtype=torch.float64), 0.3 * torch.ones(M_IN,
+                                                                            dtype=torch.float64)
+    starved = LinearMPC(A, B, NX, H, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], lo, hi,
+                        max_iter=2, fast_iter=0)
+    U = starved.solve(z0, x_ref)
+    flagged = starved.last_unconverged
+    assert int(flagged.sum()) >= 1 and starved.unconverged == int(flagged.sum())
+    assert starved.solves == 8
+    assert bool((U >= lo - 1e-12).all() and (U <= hi + 1e-12).all())
+    good = LinearMPC(A, B, NX, H, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], lo, hi)
+    good.solve(z0, x_ref)
+    assert good.unconverged == 0 and not bool(good.last_unconverged.any())
+
+
 def test_torch_gradients_match_finite_differences_and_cvxpylayers() -> None:
     A, B, z0, x_ref = _problem(1, batch=2)
     lo, hi = -0.5 * torch.ones(M_IN, dtype=torch.float64), 0.5 * torch.ones(M_IN,

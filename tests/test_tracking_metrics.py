@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from tkoop.metrics import TrackingTrajectories, survival_steps, tracking_metrics
+from tkoop.metrics import TrackingTrajectories, bootstrap_ci, survival_steps, tracking_metrics
 
 N, T, J = 3, 10, 4
 
@@ -50,15 +50,45 @@ def test_quaternion_sign_does_not_count() -> None:
     assert tracking_metrics(meas, ref, 0.1)["E_ROE"] == pytest.approx(0.5)
 
 
-def test_survival_and_averages_stop_at_the_failure() -> None:
+def test_survival_and_the_two_averages() -> None:
     ref, meas = _zeros(), _zeros()
     meas.joint_pos[0, 6:] = 1.0  # robot 0 fails at step 6
     meas.joint_pos[1, 0:] = 0.5  # robot 1 fails at once: T_sur 0, its first step still counts
     meas.joint_pos[2] = 0.1  # robot 2 never fails
     out = tracking_metrics(meas, ref, eps_fail=0.16)
-    assert out["per_robot"]["T_sur"].tolist() == [6, 0, T]
+    assert out.per_robot["T_sur"].tolist() == [6, 0, T]
     assert out["T_sur"] == pytest.approx((6 + 0 + T) / 3)
-    # robot 0: steps 0..5 error 0; robot 1: first step 0.5; robot 2: 0.1
-    assert out["per_robot"]["E_JrPE"].tolist() == pytest.approx([0.0, 0.5, 0.1])
+    # the paper's 1/(T J) over all T = 10 steps: robot 0 has 4 steps at 1.0 after failing
+    assert out.per_robot["E_JrPE"].tolist() == pytest.approx([0.4, 0.5, 0.1])
+    assert out["E_JrPE"] == pytest.approx(1.0 / 3)
+    # survived steps only: robot 0 steps 0..5 error 0; robot 1 its first step 0.5; robot 2 0.1
+    assert out.per_robot["E_JrPE_survived"].tolist() == pytest.approx([0.0, 0.5, 0.1])
+    assert out["E_JrPE_survived"] == pytest.approx(0.2)
     assert out["full_length_rate"] == pytest.approx(1 / 3)
     assert survival_steps(torch.tensor([[0.1, 0.2, 0.1]]), 0.15).tolist() == [1]
+
+
+def test_failed_at_ends_survival_early() -> None:
+    """A robot flagged failed (e.g. its simulation went unstable) at step 3 survives 3
+    steps even where its joint error stays small."""
+    ref, meas = _zeros(), _zeros()
+    meas.joint_pos[0, 6:] = 1.0
+    out = tracking_metrics(meas, ref, eps_fail=0.16, failed_at=torch.tensor([T, 3, T]))
+    assert out.per_robot["T_sur"].tolist() == [6, 3, T]
+
+
+def test_bootstrap_interval_brackets_the_mean_and_shrinks_with_n() -> None:
+    """The 95 % interval of a mean of N i.i.d. values has width about 2 x 1.96 sigma/sqrt(N)
+    (normal approximation), and it holds the sample mean."""
+    g = torch.Generator().manual_seed(0)
+    for n in (64, 1024):
+        values = torch.randn(n, generator=g, dtype=torch.float64) * 30 + 150
+        low, high = bootstrap_ci(values)
+        mean, sigma = float(values.mean()), float(values.std())
+        assert low < mean < high
+        assert high - low == pytest.approx(2 * 1.96 * sigma / n ** 0.5, rel=0.15)
+    ref, meas = _zeros(), _zeros()
+    meas.joint_pos[0] = 0.3  # one robot of three fails at once
+    out = tracking_metrics(meas, ref, eps_fail=0.16)
+    low, high = out["T_sur_ci"]
+    assert low <= out["T_sur"] <= high and low >= 0 and high <= T

@@ -13,8 +13,9 @@
 :class:`IncrementalLearner` runs that loop over three callables the caller supplies, so
 the loop is independent of the robot, model and controller:
 
-- ``train(n, D, traj_ids) -> (model, summary)``: TrainKoopman (a fresh model each time,
-  as in Algorithm 1) on the step rows ``D`` (a :class:`tkoop.data.TrajectoryUnion`);
+- ``train(n, D, traj_ids, iteration=j) -> (model, summary)``: TrainKoopman (a fresh model
+  each time, as in Algorithm 1) on the step rows ``D`` (a :class:`tkoop.data.TrajectoryUnion`);
+  ``iteration`` lets it follow a per-iteration schedule (the authors' epochs 50/40/30/30);
 - ``track(model) -> dict``: :func:`tkoop.tracking.track` of the *increment* references
   (keys ``metrics``, ``data`` [N, T], ``valid`` [N, T]): its data become D_incre, its
   T_sur decides TrackConverge;
@@ -85,7 +86,7 @@ class IncrementalConfig:
                                    "max_iterations >= 0 and patience >= 1 are required")
 
 
-TrainFn = Callable[[int, TrajectoryUnion, torch.Tensor], tuple[nn.Module, dict]]
+TrainFn = Callable[..., tuple[nn.Module, dict]]  # (n, D, traj_ids, iteration=j)
 TrackFn = Callable[[nn.Module], dict]
 EvaluateFn = Callable[[nn.Module], dict]
 
@@ -134,12 +135,9 @@ class IncrementalLearner:
             return False
         if len(self.records) > self.cfg.max_iterations:
             return True
-        p = self.cfg.patience
-        if len(self.records) <= p:
-            return False
-        before = max(r["increment_T_sur"] for r in self.records[:-p])
-        return not any(r["increment_T_sur"] > before + self.cfg.min_improvement
-                       for r in self.records[-p:])
+        scores = [r["increment_T_sur"] for r in self.records]
+        return track_converge_stop(scores, self.cfg.patience,
+                                   self.cfg.min_improvement) is not None
 
     @property
     def best(self) -> dict:
@@ -217,7 +215,7 @@ class IncrementalLearner:
             payload = load_checkpoint(path)
             model, summary = self._load_model(payload), payload["summary"]
         else:
-            model, summary = self._train(n, data, ids)
+            model, summary = self._train(n, data, ids, iteration=j)
             _fault_point("train", j)
             save_checkpoint(path, {**self._save_model(model, summary), "summary": summary})
         model.eval()
@@ -226,7 +224,7 @@ class IncrementalLearner:
             "train": {k: v for k, v in summary.items() if k != "history"}}
         if self.cfg.max_iterations > 0:
             tracked = self._tracking(j, model)
-            metrics = {k: v for k, v in tracked["metrics"].items() if k != "per_robot"}
+            metrics = tracked["metrics"]
             record["increment_T_sur"] = float(metrics["T_sur"])
             record["increment_tracking"] = metrics
         record.update(self._evaluate(model))
@@ -291,6 +289,39 @@ class IncrementalLearner:
                 flat[key] = value
         for logger in self.loggers:
             logger.log_metrics(flat, step=record["iteration"])
+
+
+def track_converge_stop(scores: list[float], patience: int = 1,
+                        min_improvement: float = 0.0) -> int | None:
+    """The iteration at which TrackConverge stops a chain with T_sur ``scores`` (per
+    iteration), or None if it never fires: the first j such that none of iterations
+    j - patience + 1..j beat the best before them by more than ``min_improvement``.
+
+    >>> track_converge_stop([130.0, 80.0, 165.0])        # the paper's rule: stops at T(1)
+    1
+    >>> track_converge_stop([130.0, 80.0, 165.0], patience=2) is None
+    True
+    """
+    for j in range(patience, len(scores)):
+        before = max(scores[:j - patience + 1])
+        if not any(s > before + min_improvement for s in scores[j - patience + 1:j + 1]):
+            return j
+    return None
+
+
+def track_converge_selection(scores: list[float], patience: int = 1,
+                             min_improvement: float = 0.0) -> int:
+    """The iteration Algorithm 1 returns for a chain with T_sur ``scores``: the best (the
+    earliest on a tie) among the iterations run until TrackConverge stops it.
+
+    >>> track_converge_selection([130.0, 80.0, 165.0])   # stops at T(1), returns T(0)
+    0
+    >>> track_converge_selection([130.0, 150.0, 165.0])  # never stops: the best, T(2)
+    2
+    """
+    stop = track_converge_stop(scores, patience, min_improvement)
+    seen = scores if stop is None else scores[:stop + 1]
+    return max(range(len(seen)), key=lambda j: (seen[j], -j))
 
 
 def _fault_point(stage: str, iteration: int) -> None:

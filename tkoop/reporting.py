@@ -33,18 +33,49 @@ def _write(out_stem: pathlib.Path, title: str, header: list[str], rows: list[lis
 
 def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.Path,
                          title: str, labels: dict[str, str] | None = None) -> None:
-    """``results[row][protocol] = metrics``; writes ``<out_stem>.md`` and ``.csv``."""
-    labels = labels or {}
-    header = ["row", "protocol", *METRICS, "T_sur", "full-length share"]
-    rows = [[labels.get(r, r), p, *[m[k] for k in METRICS], m["T_sur"], m["full_length_rate"]]
-            for r, by_protocol in results.items() for p, m in by_protocol.items()]
-    n = len(METRICS)
+    """``results[row][protocol] = metrics``; writes ``<out_stem>.md`` and ``.csv``.
 
-    def fmt(i: int, v) -> str:
-        if i < 2:
-            return str(v)
-        return f"{v:.4f}" if i < 2 + n else (f"{v:.1f}" if i == 2 + n else f"{v:.2f}")
-    _write(out_stem, title, header, rows, fmt)
+    The markdown gives each metric with its 95 % interval (``value [low, high]``) where the
+    metrics carry ``<metric>_ci``; the CSV has the value and ``_ci_low`` / ``_ci_high``
+    columns, plus the survived-steps averages (``<metric>_survived``) and the shares of
+    unconverged QP solves and unstable simulations."""
+    labels = labels or {}
+    keys = [*METRICS, "T_sur", "full_length_rate"]
+    extra = [f"{k}_survived" for k in METRICS] + ["qp_unconverged_share", "unstable_share"]
+    header = ["row", "protocol"]
+    for k in keys:
+        header += [k, f"{k}_ci_low", f"{k}_ci_high"]
+    header += extra
+    csv_rows, md_rows = [], []
+    for r, by_protocol in results.items():
+        for p, m in by_protocol.items():
+            line = [labels.get(r, r), p]
+            cells = [labels.get(r, r), p]
+            for k in keys:
+                ci = m.get(f"{k}_ci") or [float("nan"), float("nan")]
+                line += [m[k], ci[0], ci[1]]
+                digits = 1 if k == "T_sur" else (2 if k == "full_length_rate" else
+                                                 (1 if k == "E_JrAE" else 4))
+                cell = f"{m[k]:.{digits}f}"
+                if f"{k}_ci" in m:
+                    cell += f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+                cells.append(cell)
+            line += [m.get(k, "") for k in extra]
+            surv = m.get("E_JrPE_survived")
+            cells.append("" if surv is None else f"{surv:.4f}")
+            csv_rows.append(line)
+            md_rows.append(cells)
+    with open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        writer.writerows(csv_rows)
+    md_header = ["row", "protocol", *METRICS, "T_sur", "full-length share",
+                 "E_JrPE (survived steps)"]
+    lines = [f"| {' | '.join(md_header)} |", "|" + "---|" * len(md_header)]
+    lines += ["| " + " | ".join(c) + " |" for c in md_rows]
+    note = ("Errors: the paper's 1/(T J) average over all T steps (robots keep being simulated "
+            "after failing); [low, high]: 95 % bootstrap interval over references.")
+    out_stem.with_suffix(".md").write_text(f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
 
 
 def write_kstep_table(epre: dict[str, dict], ks: list[int], out_stem: pathlib.Path, title: str,

@@ -78,8 +78,10 @@ def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1
 
 @dataclass
 class ControlConfig:
-    Q: float = 1.0  # on the normalised state; F = Q (the authors' weights)
+    Q: float | list[float] = 1.0  # on the normalised state (or one weight per state
+    # dimension); F = Q (the authors' weights)
     R: float = 1e-3
+    S: float = 0.0  # action smoothing sum_j ||u_j - u_{j-1}||^2 (0: the paper's Eq. 5)
     nndm_candidates: int = 32
     nndm_horizon: int = 8
     nndm_iterations: int = 1
@@ -100,7 +102,8 @@ class SuiteRunner:
     def __init__(self, suite: Suite, method: str, model_cfg: MethodConfig,
                  train_cfg: TrainConfig, tracking: TrackingConfig, control: ControlConfig,
                  ks: tuple[int, ...] = (1, 3, 6, 9, 12, 15), progress: bool = False,
-                 normalization: str = "current") -> None:
+                 normalization: str = "current",
+                 epoch_schedule: tuple[int, ...] | None = None) -> None:
         if normalization not in NORMALIZATIONS:
             raise TkoopConfigError(f"normalization must be one of {NORMALIZATIONS}, got "
                                    f"{normalization!r}")
@@ -108,11 +111,15 @@ class SuiteRunner:
         self.suite, self.method, self.model_cfg = suite, method, model_cfg
         self.train_cfg, self.tracking, self.control = train_cfg, tracking, control
         self.ks, self.progress = ks, progress
+        # J(j) of iteration j (the last entry repeats); None: train_cfg.epochs throughout
+        self.epoch_schedule = tuple(epoch_schedule or (train_cfg.epochs,))
         meta = suite.initial.meta
         self.state_dim, self.action_dim = meta.state_layout["dim"], meta.action_dim
 
-    def train(self, latent_dim: int, data: TrajectoryUnion, traj_ids: torch.Tensor
-              ) -> tuple[nn.Module, dict]:
+    def train(self, latent_dim: int, data: TrajectoryUnion, traj_ids: torch.Tensor,
+              iteration: int = 0) -> tuple[nn.Module, dict]:
+        epochs = self.epoch_schedule[min(iteration, len(self.epoch_schedule) - 1)]
+        train_cfg = replace(self.train_cfg, epochs=int(epochs))
         stats = dataset_statistics(data, traj_ids)
         if self.normalization == "initial":
             stats.update(state_mean=self.suite.normalizer.mean.clone(),
@@ -122,7 +129,7 @@ class SuiteRunner:
             lambda: build_model(self.method, self.state_dim, self.action_dim, cfg, stats,
                                 seed=self.train_cfg.seed),
             lambda model: build_loss(self.method, model, cfg), data, self.tracking.horizon,
-            self.train_cfg, traj_ids=traj_ids, log_prefix=f"{self.method} n={latent_dim}",
+            train_cfg, traj_ids=traj_ids, log_prefix=f"{self.method} n={latent_dim}",
             progress=self.progress)
         return result.model, {"epochs": result.epochs, "collapses": result.collapses,
                               "train_seconds": result.seconds,
@@ -130,9 +137,10 @@ class SuiteRunner:
 
     def controller(self, model: nn.Module, env):
         c = self.control
+        Q = torch.as_tensor(c.Q, dtype=torch.float64) if isinstance(c.Q, (list, tuple)) else c.Q
         return model_controller(self.method, model, torch.as_tensor(env.robot.u_min),
                                 torch.as_tensor(env.robot.u_max), self.tracking.horizon,
-                                Q=c.Q, R=c.R, seed=self.tracking.seed,
+                                Q=Q, R=c.R, S=c.S, seed=self.tracking.seed,
                                 nndm={"num_candidates": c.nndm_candidates,
                                       "horizon": c.nndm_horizon,
                                       "iterations": c.nndm_iterations})
@@ -156,7 +164,6 @@ class SuiteRunner:
         """E_pre(k) on held-out D(0) (D(0)'s units) and the held-out references, plain."""
         epre = kstep_prediction_error(model, self.suite.held_out, ks=self.ks,
                                       normalizer=self.suite.normalizer)
-        out = self.track(model, self.suite.eval_refs)
-        metrics = {k: v for k, v in out["metrics"].items() if k != "per_robot"}
+        metrics = self.track(model, self.suite.eval_refs)["metrics"]
         return {"E_pre": {str(k): v for k, v in epre.items()}, "eval_T_sur": metrics["T_sur"],
                 "eval_tracking": metrics}

@@ -13,10 +13,20 @@ the controller sees the window x_hat_{t+1..t+H}. Controllers:
 Push protocol: every ``push_interval_s`` the bases get a horizontal velocity kick drawn
 from U(-k, k)^2 [m/s], seeded (IsaacLab's push event); k = 0 is the plain protocol.
 
-Errors are measured against the clean reference R (the noisy R-hat is what is tracked);
-env terminations are off, failure is eps_fail on the joint error (Table 4). The tracking
-data come back as rows [N, steps + 1] with a validity mask that keeps each robot's steps up
-to ``failure_margin`` steps past its failure: D_incre, failures included.
+Errors are measured against the clean reference R (the noisy R-hat is what is tracked;
+``reference_key="state"`` tracks R itself, a diagnostic); env terminations are off, failure
+is eps_fail on the joint error (Table 4). A robot whose simulation goes unstable (the env
+restarts it on the standing pose and reports it terminated) has failed at that step: its
+T_sur ends there and the jump never enters the data.
+
+Action bounds (``bounds``): ``"reference"`` (default, the authors' clamp) boxes each robot's
+MPC to the per-joint [min, max] of its own reference's actions, intersected with the joint
+range; ``"joint"`` uses the joint range alone.
+
+The tracking data come back as rows [N, steps + 1] (state index s = 0 is the start, s = k + 1
+follows step k) with a validity mask that keeps each robot's states up to and including the
+first failing one plus ``failure_margin`` more, and none from an unstable restart on:
+D_incre, failures included.
 """
 
 from __future__ import annotations
@@ -32,7 +42,7 @@ from tqdm import tqdm
 
 from tkoop.envs import LeggedEnv
 from tkoop.envs.rotations import quat_to_matrix
-from tkoop.errors import TkoopDataError
+from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics import TrackingTrajectories, tracking_metrics
 
 
@@ -43,8 +53,23 @@ class TrackingConfig:
     horizon: int = 16
     push_velocity: float = 0.0  # [m/s]; 0: plain protocol
     push_interval_s: float = 1.5
-    failure_margin: int = 10  # steps kept in the data after a robot's failure
+    failure_margin: int = 10  # states kept in the data after a robot's first failing state
     seed: int = 0
+    bounds: str = "reference"  # reference: each reference's own action range (authors); joint
+    reference_key: str = "state_noisy"  # what is tracked: R-hat (paper); "state": R itself
+
+    def validate(self) -> None:
+        if self.bounds not in BOUNDS:
+            raise TkoopConfigError(f"tracking bounds must be one of {BOUNDS}, got "
+                                   f"{self.bounds!r}")
+        if self.reference_key not in ("state_noisy", "state"):
+            raise TkoopConfigError(f"reference_key must be 'state_noisy' (R-hat) or 'state' "
+                                   f"(R), got {self.reference_key!r}")
+        if self.failure_margin < 0:
+            raise TkoopConfigError("failure_margin must be >= 0")
+
+
+BOUNDS = ("reference", "joint")
 
 
 def references_tensor(trajectories: list[TensorDict]) -> TensorDict:
@@ -55,10 +80,11 @@ def references_tensor(trajectories: list[TensorDict]) -> TensorDict:
     return torch.stack(trajectories, 0)
 
 
-def start_state(env: LeggedEnv, refs: TensorDict, index: int) -> tuple[torch.Tensor, ...]:
-    """qpos, qvel of the noisy reference state at ``index`` (see the module doc)."""
+def start_state(env: LeggedEnv, refs: TensorDict, index: int, key: str = "state_noisy"
+                ) -> tuple[torch.Tensor, ...]:
+    """qpos, qvel of the (noisy, by default) reference state at ``index`` (module doc)."""
     sl = env.layout.slices()
-    x = refs["state_noisy"][:, index].double()
+    x = refs[key][:, index].double()
     mj = refs["mj_state"][:, index].double()
     nq = env.robot.model.nq
     qpos, qvel = mj[:, 1:1 + nq].clone(), mj[:, 1 + nq:1 + nq + env.robot.model.nv].clone()
@@ -88,15 +114,20 @@ def _trajectories(env: LeggedEnv, states: torch.Tensor, mj_states: torch.Tensor
 
 
 def mpc_controller(policy) -> Callable[[TensorDict], torch.Tensor]:
+    """An MPC policy as a tracking controller: reads the per-robot action box
+    (``action_low``/``action_high``) when the tracking sets one."""
     def act(td: TensorDict) -> torch.Tensor:
-        return policy(td["state"], td["reference"])
+        return policy(td["state"], td["reference"], td.get("action_low", None),
+                      td.get("action_high", None))
     act.reset = policy.reset
+    if hasattr(policy, "qp_solves"):
+        act.qp_counts = lambda: (policy.qp_solves, policy.qp_unconverged)
     return act
 
 
 def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
                      u_max: torch.Tensor, horizon: int, Q: float, R: float,
-                     nndm: dict | None = None, seed: int = 0) -> Callable:
+                     nndm: dict | None = None, seed: int = 0, S: float = 0.0) -> Callable:
     """The MPC of a trained model: Eq. 5 for the Koopman models (DKAC through its virtual
     input, DKRL per cluster), sampling MPC for NNDM (``nndm``: num_candidates, horizon,
     iterations)."""
@@ -108,7 +139,7 @@ def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
         policy = SamplingMPCPolicy(model, int(nndm.pop("horizon", 8)), u_min, u_max, Q=Q, R=R,
                                    seed=seed, **nndm)
     else:
-        policy = KoopmanMPCPolicy(model, horizon, u_min, u_max, Q=Q, R=R)
+        policy = KoopmanMPCPolicy(model, horizon, u_min, u_max, Q=Q, R=R, S=S)
     return mpc_controller(policy)
 
 
@@ -127,7 +158,13 @@ def ppo_controller(actor) -> Callable[[TensorDict], torch.Tensor]:
 @torch.no_grad()
 def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs: TensorDict,
           cfg: TrackingConfig, eps_fail: float, progress: bool = True) -> dict:
-    """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state)."""
+    """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state).
+
+    Returns ``metrics`` (summary with intervals, see :mod:`tkoop.metrics.tracking`, plus
+    ``unstable_share`` and, for MPC controllers, ``qp_unconverged_share``), ``per_robot``,
+    ``data`` [N, steps + 1] and ``valid`` (the D_incre rows), ``joint_pos`` and
+    ``ref_joint_pos`` [N, steps, J]."""
+    cfg.validate()
     n, length = refs.batch_size
     if n != env.num_envs:
         raise TkoopDataError(f"{n} references for {env.num_envs} robots: build the env with "
@@ -137,21 +174,30 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
                              f"{cfg.start_index} + {cfg.steps} steps")
     last = length - 1
     window_index = lambda t: torch.clamp(torch.arange(t + 1, t + 1 + cfg.horizon), max=last)
-    qpos, qvel = start_state(env, refs, cfg.start_index)
+    qpos, qvel = start_state(env, refs, cfg.start_index, cfg.reference_key)
     td = env.reset(TensorDict(qpos=qpos, qvel=qvel, command=refs["command"][:, cfg.start_index],
                               batch_size=[n]), set_state=True)
     if hasattr(controller, "reset"):
         controller.reset()
+    counts0 = controller.qp_counts() if hasattr(controller, "qp_counts") else None
+    box = {}
+    if cfg.bounds == "reference":  # the authors' clamp: each reference's own action range
+        box = {"action_low": refs["action"].amin(1), "action_high": refs["action"].amax(1)}
     generator = torch.Generator().manual_seed(cfg.seed)
     push_every = max(1, round(cfg.push_interval_s / env.control_dt))
+    unstable_at = torch.full((n,), cfg.steps, dtype=torch.long)  # first unstable step
     states, mj_states, actions = [td["state"]], [td["mj_state"]], []
     for k in tqdm(range(cfg.steps), desc="track", unit="step", disable=not progress):
         t = cfg.start_index + k
-        td.set("reference", refs["state_noisy"][:, window_index(t)])
+        td.set("reference", refs[cfg.reference_key][:, window_index(t)])
         td.set("ref_action", refs["action"][:, t])
+        td.update(box)
         action = controller(td)
         actions.append(action)
         td = env.step(td.set("action", action))["next"]
+        # tracking envs terminate only on an unstable simulation (restarted on the pose)
+        broke = td["terminated"].reshape(n) & (unstable_at == cfg.steps)
+        unstable_at[broke] = k
         if cfg.push_velocity > 0 and (k + 1) % push_every == 0:
             kick = (torch.rand(n, 3, generator=generator, dtype=torch.float64) * 2 - 1
                     ) * cfg.push_velocity
@@ -163,14 +209,22 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
     span = slice(cfg.start_index + 1, cfg.start_index + cfg.steps + 1)
     measured = _trajectories(env, states[:, 1:], mj_states[:, 1:])
     reference = _trajectories(env, refs["state"][:, span], refs["mj_state"][:, span])
-    metrics = tracking_metrics(measured, reference, eps_fail, dt=env.control_dt)
-    t_sur = metrics["per_robot"]["T_sur"]
-    keep = torch.arange(cfg.steps + 1)[None] <= (t_sur[:, None] + cfg.failure_margin)
+    result = tracking_metrics(measured, reference, eps_fail, dt=env.control_dt,
+                              failed_at=unstable_at)
+    metrics = dict(result.summary)
+    metrics["unstable_share"] = float((unstable_at < cfg.steps).double().mean())
+    if counts0 is not None:
+        solves, unconverged = (b - a for a, b in zip(counts0, controller.qp_counts()))
+        metrics["qp_unconverged_share"] = unconverged / max(solves, 1)
+    index = torch.arange(cfg.steps + 1)[None]
+    # state s = k + 1 follows step k; robot i first fails at state T_sur_i + 1
+    keep = index <= (result.per_robot["T_sur"][:, None] + 1 + cfg.failure_margin)
+    keep &= index <= unstable_at[:, None]  # state unstable_at + 1 is the restart: dropped
     actions.append(actions[-1])
     data = TensorDict(state=states, action=torch.stack(actions, 1), mj_state=mj_states,
                       command=refs["command"][:, cfg.start_index:cfg.start_index + 1].expand(
                           n, cfg.steps + 1, -1), batch_size=[n, cfg.steps + 1])
-    return {"metrics": metrics, "data": data, "valid": keep,
+    return {"metrics": metrics, "per_robot": result.per_robot, "data": data, "valid": keep,
             "joint_pos": measured.joint_pos, "ref_joint_pos": reference.joint_pos}
 
 

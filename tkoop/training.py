@@ -1,7 +1,8 @@
 """Training a world model on a trajectory dataset (TrainKoopman of Algorithm 1).
 
 Adam (lr 1e-3) with CosineAnnealingLR over the run, slices of H + 1 steps drawn by random
-replay from the dataset (:meth:`TrajectoryDataset.replay_buffer`), seeded. One epoch is
+replay from the dataset (:meth:`TrajectoryDataset.replay_buffer`; uniform over windows by
+default, so a transition of D_incre weighs as much as one of D(0)), seeded. One epoch is
 ``ceil(transitions / (batch_size * H))`` minibatches, so that each transition is covered
 about once per epoch.
 
@@ -36,6 +37,7 @@ class TrainConfig:
     max_retries: int = 3
     explode_factor: float = 1e3
     minibatches_per_epoch: int | None = None  # None: transitions / (batch_size * H)
+    replay_weighting: str = "window"  # window: uniform over windows; trajectory: SliceSampler
 
     def validate(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
@@ -91,7 +93,7 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
                 progress: bool, attempt: int) -> TrainResult:
     generator = torch.Generator().manual_seed(cfg.seed + 1000 * attempt)
     buffer = dataset.replay_buffer(horizon + 1, cfg.batch_size, generator=generator,
-                                   traj_ids=traj_ids)
+                                   traj_ids=traj_ids, weighting=cfg.replay_weighting)
     transitions = len(buffer.storage)
     per_epoch = cfg.minibatches_per_epoch or max(1, math.ceil(
         transitions / (cfg.batch_size * horizon)))

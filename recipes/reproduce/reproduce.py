@@ -9,15 +9,20 @@ Stages (each resumable: rerun the same command after an interruption):
 
 1. datasets: D(0) and R-hat from the committed walking policy (``recipes/datasets``), kept
    when they exist;
-2. world models: Algorithm 1 (``incremental``) and its two ablations (``no_data_increment``,
-   ``no_dim_increment``, sharing its T(0)), and the baselines DKRL, DKAC, DKUC, NNDM trained
-   once on the same D(0) (:class:`tkoop.incremental.IncrementalLearner`, one wandb/CSV run
-   per method and seed);
-3. tracking: every row's selected model, plus the ``replay`` and ``ppo`` reference rows, on
-   the held-out references under the plain protocol and the push sweep, and on the
-   increment references (plain);
-4. outputs in ``out_dir``: ``metrics.json``, ``table.md`` / ``table.csv``, ``kstep.md`` /
-   ``kstep.csv`` / ``kstep.png``, ``tracking.png``, ``iterations.csv``.
+2. world models, one chain each (:class:`tkoop.incremental.IncrementalLearner`, one
+   wandb/CSV run per chain and seed): Algorithm 1 (``incremental``) and its two ablations
+   (``no_data_increment``, ``no_dim_increment``, sharing its T(0)), each run for all
+   ``algorithm.max_iterations`` increments so that they compare at equal iteration counts;
+   the baselines DKRL, DKAC, DKUC, NNDM trained once on the same D(0);
+3. tracking: the model each row selects (:data:`ROWS`: ``incremental`` is Algorithm 1 with
+   the paper's TrackConverge applied to its chain, ``incremental_t0`` its T(0),
+   ``incremental_all`` its last iteration, an ablation its last iteration), plus the
+   ``replay`` and ``ppo`` reference rows, on the held-out references under the plain
+   protocol and the push sweep, and on the increment references (plain);
+4. outputs in ``out_dir``: ``metrics.json``, ``table.md`` / ``table.csv`` (with 95 %
+   bootstrap intervals), ``iterations.md`` / ``iterations.csv`` (every chain's every
+   iteration: Table 2 at equal iteration counts), ``kstep.md`` / ``kstep.csv`` /
+   ``kstep.png``, ``tracking.png``.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import pathlib
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 
 import hydra
 import torch
@@ -36,7 +42,7 @@ from torchrl.record.loggers import get_logger
 
 from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
-from tkoop.incremental import IncrementalConfig, IncrementalLearner
+from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
 from tkoop.reporting import (
     plot_joint_tracking,
@@ -50,18 +56,70 @@ from tkoop.suite import ControlConfig, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
 
-LABELS = {"incremental": "Ours", "incremental_all": "Ours, all increments (no TrackConverge)",
-          "no_data_increment": "Ours w/o Data.I.",
-          "no_dim_increment": "Ours w/o Dim.I.", "dkrl": "DKRL", "dkac": "DKAC",
-          "dkuc": "DKUC", "nndm": "NNDM", "replay": "replay (reference actions)",
-          "ppo": "ppo (reference policy)"}
-# row -> (model method, data increment, dimension increment, Algorithm 1 iterations?)
-ROWS = {"incremental": ("incremental", True, True, True),
-        "incremental_all": ("incremental", True, True, True),
-        "no_data_increment": ("incremental", False, True, True),
-        "no_dim_increment": ("incremental", True, False, True),
-        "dkrl": ("dkrl", False, False, False), "dkac": ("dkac", False, False, False),
-        "dkuc": ("dkuc", False, False, False), "nndm": ("nndm", False, False, False)}
+@dataclass(frozen=True)
+class Chain:
+    """One run of :class:`IncrementalLearner`: a method with Algorithm 1's switches."""
+
+    method: str
+    data_increment: bool = True
+    dimension_increment: bool = True
+    iterate: bool = True  # False: a baseline, T(0) only
+
+
+@dataclass(frozen=True)
+class Row:
+    """A row of the tables: which chain's model it tracks, and which iteration of it."""
+
+    label: str
+    chain: str | None = None  # None: a reference row (replay / ppo), no model
+    select: str = "first"  # "track_converge" (the paper's rule), "first", "last"
+
+
+CHAINS = {"incremental": Chain("incremental"),
+          "no_data_increment": Chain("incremental", data_increment=False),
+          "no_dim_increment": Chain("incremental", dimension_increment=False),
+          **{m: Chain(m, False, False, iterate=False) for m in ("dkrl", "dkac", "dkuc", "nndm")}}
+ROWS = {"incremental": Row("Ours", "incremental", "track_converge"),
+        "incremental_t0": Row("Ours, T(0) only", "incremental", "first"),
+        "incremental_all": Row("Ours, all increments (no TrackConverge)", "incremental", "last"),
+        "no_data_increment": Row("Ours w/o Data.I.", "no_data_increment", "last"),
+        "no_dim_increment": Row("Ours w/o Dim.I.", "no_dim_increment", "last"),
+        "dkrl": Row("DKRL", "dkrl"), "dkac": Row("DKAC", "dkac"), "dkuc": Row("DKUC", "dkuc"),
+        "nndm": Row("NNDM", "nndm"), "replay": Row("replay (reference actions)"),
+        "ppo": Row("ppo (reference policy)")}
+LABELS = {name: row.label for name, row in ROWS.items()}
+
+
+def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
+    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
+    outside hydra (for the diagnosis recipe and scripts)."""
+    folder = pathlib.Path(__file__).resolve().parent / "config"
+    raw = OmegaConf.load(folder / f"{name}.yaml")
+    parts = [load_reproduce_config(d) for d in raw.pop("defaults", []) if d != "_self_"]
+    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
+    cfg.pop("hydra", None)
+    return cfg
+
+
+def suite_of(cfg: DictConfig):
+    """The suite (splits of D(0) and R) a reproduction config describes."""
+    data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
+    return load_suite(str(data / "initial"), str(data / "references"),
+                      held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
+                      increment_references=cfg.increment_references,
+                      increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
+                      eps_fail=cfg.eps_fail)
+
+
+def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -> int:
+    records = learner.records
+    if row.select == "first" or len(records) == 1:
+        return 0
+    if row.select == "last":
+        return len(records) - 1
+    return track_converge_selection([r["increment_T_sur"] for r in records],
+                                    int(cfg.algorithm.patience),
+                                    float(cfg.algorithm.min_improvement))
 
 
 def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
@@ -108,77 +166,99 @@ def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
 
 
 def runner_for(cfg: DictConfig, suite, method: str) -> SuiteRunner:
-    return SuiteRunner(suite, method, MethodConfig(**cfg.model), TrainConfig(**cfg.train),
+    train = OmegaConf.to_container(cfg.train, resolve=True)
+    schedule = train.pop("epochs")  # J(0) or [J(0), J(1), ...] (last repeats)
+    schedule = [int(e) for e in schedule] if isinstance(schedule, list) else [int(schedule)]
+    return SuiteRunner(suite, method, MethodConfig(**cfg.model),
+                       TrainConfig(epochs=schedule[0], **train),
                        TrackingConfig(**cfg.tracking), ControlConfig(**cfg.control),
                        ks=tuple(cfg.ks), progress=bool(cfg.progress),
-                       normalization=str(cfg.get("normalization", "current")))
+                       normalization=str(cfg.get("normalization", "current")),
+                       epoch_schedule=tuple(schedule))
+
+
+def chains_needed(cfg: DictConfig) -> list[str]:
+    """The chains the configured rows read, Algorithm 1's first (the ablations share its
+    T(0))."""
+    for row in cfg.rows:
+        if row not in ROWS or ROWS[row].chain is None:
+            raise TkoopConfigError(f"unknown model row {row!r}; choose from "
+                                   f"{[r for r, s in ROWS.items() if s.chain]}")
+    needed = {ROWS[row].chain for row in cfg.rows}
+    return [c for c in CHAINS if c in needed]
 
 
 def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
     learners = {}
-    for row in cfg.rows:
-        method, data_inc, dim_inc, iterate = ROWS[row]
+    max_iterations = int(cfg.algorithm.max_iterations)
+    for name in chains_needed(cfg):
+        chain = CHAINS[name]
+        # every chain runs all its increments; TrackConverge is applied when selecting
         inc = IncrementalConfig(latent_dim=int(cfg.model.latent_dim),
                                 latent_increment=int(cfg.algorithm.latent_increment),
-                                max_iterations=int(cfg.algorithm.max_iterations) if iterate
-                                else 0, data_increment=data_inc, dimension_increment=dim_inc,
+                                max_iterations=max_iterations if chain.iterate else 0,
+                                data_increment=chain.data_increment,
+                                dimension_increment=chain.dimension_increment,
                                 min_improvement=float(cfg.algorithm.min_improvement),
-                                patience=(int(cfg.algorithm.max_iterations) + 1
-                                          if row == "incremental_all"
-                                          else int(cfg.algorithm.patience)))
-        runner = runner_for(cfg, suite, method)
+                                patience=max_iterations + 1)
+        runner = runner_for(cfg, suite, chain.method)
         learner = IncrementalLearner(
-            runs / row, suite.initial, suite.train_ids, inc, train=runner.train,
+            runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
             track=runner.track_increment_refs, evaluate=runner.evaluate,
-            save_model=lambda model, summary, m=method: model_payload(m, model),
-            load_model=load_model, loggers=loggers_for(cfg, runs / row, row), name=row)
-        if row != "incremental" and iterate and "incremental" in learners:
-            shared = len(learners["incremental"].records) if row == "incremental_all" else 1
-            learner.bootstrap(learners["incremental"], iterations=shared)
+            save_model=lambda model, summary, m=chain.method: model_payload(m, model),
+            load_model=load_model, loggers=loggers_for(cfg, runs / name, name), name=name)
+        if name != "incremental" and chain.iterate and "incremental" in learners:
+            learner.bootstrap(learners["incremental"], iterations=1)
         start = time.perf_counter()
         learner.run()
-        print(f"stage world models / {row}: {len(learner.records)} iteration(s), best T"
-              f"({learner.best['iteration']}) ({time.perf_counter() - start:.0f} s this call)")
-        learners[row] = learner
+        print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
+              f"({time.perf_counter() - start:.0f} s this call)")
+        learners[name] = learner
     return learners
 
 
 def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> dict:
-    """results[row] = {"eval": {protocol: metrics}, "increment": metrics, "example": ...}"""
+    """results[row] = {"eval": {protocol: metrics}, "increment": metrics, "example": ...,
+    "chain", "iteration"}; tracking is cached per (chain, iteration), so rows that select
+    the same model share it."""
     results = {}
-    for row in list(cfg.rows) + list(cfg.reference_rows):
-        path = runs / "tracking" / f"{row}.pt"
+    for name in list(cfg.rows) + list(cfg.reference_rows):
+        row = ROWS[name]
+        j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
+        key = f"{row.chain}-T{j}" if row.chain else name
+        path = runs / "tracking" / f"{key}.pt"
         if path.is_file():
-            results[row] = load_checkpoint(path)
+            results[name] = {**load_checkpoint(path), "chain": row.chain, "iteration": j}
             continue
         start = time.perf_counter()
-        runner = runner_for(cfg, suite, ROWS.get(row, ("incremental",))[0])
+        chain = CHAINS.get(row.chain)
+        runner = runner_for(cfg, suite, chain.method if chain else "incremental")
         model, controller = None, None
-        if row == "replay":
+        if name == "replay":
             controller = replay_controller
-        elif row == "ppo":
+        elif name == "ppo":
             controller = ppo_controller(load_walking_policy(
                 hydra.utils.to_absolute_path(cfg.policy))[0])
         else:
-            model = learners[row].model(learners[row].best["iteration"])
+            model = learners[row.chain].model(j)
         out = {"eval": {}}
         for push in cfg.protocols:
             tracked = runner.track(model, suite.eval_refs, float(push), controller)
-            out["eval"][str(push)] = {k: v for k, v in tracked["metrics"].items()
-                                      if k != "per_robot"}
+            out["eval"][str(push)] = tracked["metrics"]
             if float(push) == 0.0:
                 out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
-        best = learners[row].best if row in learners else {}
-        if "increment_tracking" in best:
-            out["increment"] = best["increment_tracking"]
+        record = learners[row.chain].records[j] if row.chain else {}
+        if "increment_tracking" in record:
+            out["increment"] = record["increment_tracking"]
         else:
-            tracked = runner.track(model, suite.increment_refs, 0.0, controller)
-            out["increment"] = {k: v for k, v in tracked["metrics"].items() if k != "per_robot"}
+            out["increment"] = runner.track(model, suite.increment_refs, 0.0,
+                                            controller)["metrics"]
         out["seconds"] = time.perf_counter() - start
         save_checkpoint(path, out)
-        results[row] = out
-        print(f"stage tracking / {row}: T_sur held-out plain {out['eval']['0.0']['T_sur']:.1f}, "
-              f"increment refs {out['increment']['T_sur']:.1f} ({out['seconds']:.0f} s)")
+        results[name] = {**out, "chain": row.chain, "iteration": j}
+        print(f"stage tracking / {name} ({key}): T_sur held-out plain "
+              f"{out['eval']['0.0']['T_sur']:.1f}, increment refs "
+              f"{out['increment']['T_sur']:.1f} ({out['seconds']:.0f} s)")
     return results
 
 
@@ -191,41 +271,60 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
     for row, r in results.items():
         table[row]["increment refs, plain"] = r["increment"]
     write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
-    epre = {row: learners[row].best["E_pre"] for row in learners}
+    epre = {row: learners[r["chain"]].records[r["iteration"]]["E_pre"]
+            for row, r in results.items() if r["chain"]}
     write_kstep_table(epre, list(cfg.ks), out / "kstep",
                       f"k-step prediction error on held-out D(0), {title}", LABELS)
     plot_kstep(epre, list(cfg.ks), out / "kstep.png", f"E_pre(k), {title}", LABELS)
     plot_joint_tracking({row: r["example"] for row, r in results.items()},
                         out / "tracking.png", title, labels=LABELS)
-    with open(out / "iterations.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["row", "iteration", "latent_dim", "dataset_steps", "final_loss",
-                         "increment_T_sur", "eval_T_sur", *[f"E_pre({k})" for k in cfg.ks],
-                         "seconds"])
-        for row, learner in learners.items():
-            for r in learner.records:
-                writer.writerow([row, r["iteration"], r["latent_dim"], r["dataset_steps"],
-                                 r["train"]["final_loss"], r.get("increment_T_sur", ""),
-                                 r["eval_T_sur"], *[r["E_pre"][str(k)] for k in cfg.ks],
-                                 round(r["seconds"], 1)])
+    write_iterations(cfg, out, learners, title)
     metrics = {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
                "eps_fail": suite.eps_fail, "eval_references": int(suite.eval_refs.shape[0]),
                "increment_windows": int(suite.increment_refs.shape[0]),
-               "stage_seconds": stage_seconds, "rows": {}}
+               "stage_seconds": stage_seconds, "rows": {}, "chains": {}}
     for row, r in results.items():
-        entry = {"tracking": r["eval"], "increment_tracking": r["increment"],
+        entry = {"label": LABELS[row], "tracking": r["eval"], "increment_tracking": r["increment"],
                  "tracking_seconds": r["seconds"]}
-        if row in learners:
-            best = learners[row].best
-            entry.update(selected_iteration=best["iteration"], E_pre=best["E_pre"],
-                         latent_dims=[x["latent_dim"] for x in learners[row].records],
-                         dataset_steps=[x["dataset_steps"] for x in learners[row].records],
-                         increment_T_sur=[x.get("increment_T_sur") for x in
-                                          learners[row].records],
-                         eval_T_sur=[x["eval_T_sur"] for x in learners[row].records],
-                         train_seconds=sum(x["seconds"] for x in learners[row].records))
+        if r["chain"]:
+            record = learners[r["chain"]].records[r["iteration"]]
+            entry.update(chain=r["chain"], selected_iteration=r["iteration"],
+                         latent_dim=record["latent_dim"], E_pre=record["E_pre"])
         metrics["rows"][row] = entry
+    for name, learner in learners.items():
+        metrics["chains"][name] = {
+            "latent_dims": [x["latent_dim"] for x in learner.records],
+            "dataset_steps": [x["dataset_steps"] for x in learner.records],
+            "increment_T_sur": [x.get("increment_T_sur") for x in learner.records],
+            "eval_T_sur": [x["eval_T_sur"] for x in learner.records],
+            "eval_T_sur_ci": [x["eval_tracking"].get("T_sur_ci") for x in learner.records],
+            "train_seconds": sum(x["seconds"] for x in learner.records)}
     write_json_atomic(out / "metrics.json", metrics)
+
+
+def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: str) -> None:
+    """Every chain's every iteration (Table 2 read at equal iteration counts)."""
+    header = ["chain", "iteration", "latent_dim", "dataset_steps", "epochs", "final_loss",
+              "increment_T_sur", "increment_T_sur_ci", "eval_T_sur", "eval_T_sur_ci",
+              "eval_E_JrPE", "eval_E_JrAE", *[f"E_pre({k})" for k in cfg.ks], "seconds"]
+    lines = []
+    for name, learner in learners.items():
+        for r in learner.records:
+            inc, ev = r.get("increment_tracking", {}), r["eval_tracking"]
+            fmt_ci = lambda m: "" if "T_sur_ci" not in m else \
+                f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"
+            lines.append([name, r["iteration"], r["latent_dim"], r["dataset_steps"],
+                          r["train"].get("epochs", ""), f"{r['train']['final_loss']:.4f}",
+                          f"{inc['T_sur']:.1f}" if inc else "", fmt_ci(inc),
+                          f"{ev['T_sur']:.1f}", fmt_ci(ev), f"{ev['E_JrPE']:.4f}",
+                          f"{ev['E_JrAE']:.1f}", *[f"{r['E_pre'][str(k)]:.4f}" for k in cfg.ks],
+                          round(r["seconds"], 1)])
+    with open(out / "iterations.csv", "w", newline="") as handle:
+        csv.writer(handle).writerows([header, *lines])
+    md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",
+          "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    md += ["| " + " | ".join(str(v) for v in line) + " |" for line in lines]
+    (out / "iterations.md").write_text("\n".join(md) + "\n")
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
@@ -240,12 +339,7 @@ def main(cfg: DictConfig) -> None:
     start = time.perf_counter()
     build_datasets(cfg, root)
     seconds["datasets"] = time.perf_counter() - start
-    data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
-    suite = load_suite(str(data / "initial"), str(data / "references"),
-                       held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
-                       increment_references=cfg.increment_references,
-                       increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
-                       eps_fail=cfg.eps_fail)
+    suite = suite_of(cfg)
     start = time.perf_counter()
     learners = run_world_models(cfg, suite, runs)
     seconds["world_models"] = time.perf_counter() - start

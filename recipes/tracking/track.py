@@ -47,8 +47,8 @@ def controller_for(row: str, cfg: DictConfig, env, models_dir: pathlib.Path):
     model = load_model(load_checkpoint(models_dir / f"{row}.pt"))
     return model_controller(row, model, torch.as_tensor(env.robot.u_min),
                             torch.as_tensor(env.robot.u_max), int(cfg.tracking.horizon),
-                            Q=cfg.mpc.Q, R=cfg.mpc.R, nndm=dict(cfg.nndm),
-                            seed=int(cfg.tracking.seed))
+                            Q=cfg.mpc.Q, R=cfg.mpc.R, S=float(cfg.mpc.get("S", 0.0)),
+                            nndm=dict(cfg.nndm), seed=int(cfg.tracking.seed))
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
@@ -73,7 +73,7 @@ def main(cfg: DictConfig) -> None:
             track_cfg = TrackingConfig(**cfg.tracking, push_velocity=float(push))
             out_row = track(env, controller, refs, track_cfg, eps_fail, progress=False)
             env.close()
-            metrics = {k: v for k, v in out_row["metrics"].items() if k != "per_robot"}
+            metrics = dict(out_row["metrics"])
             metrics["seconds"] = time.perf_counter() - start
             results.setdefault(row, {})[str(push)] = metrics
             if float(push) == 0.0:

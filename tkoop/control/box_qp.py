@@ -14,6 +14,13 @@ kept where it satisfies the KKT conditions (feasible, zero gradient on free entr
 gradient pointing outward on active ones) to ``kkt_tol``. The KKT test is the acceptance
 criterion, so float32 never decides the answer: rows it cannot settle continue in float64
 with OSQP's primal/dual residual stop and the dual-based polish.
+
+Unconverged rows. A row that still misses the KKT test after ``max_iter`` float64
+iterations is returned as the better (by KKT residual) of its ADMM iterate z and its
+polished point; both lie in the box, so the answer is always a feasible input sequence.
+``BoxQPSolution.solved`` flags such rows; callers count them
+(:class:`tkoop.control.mpc.LinearMPC` keeps a running count, the tracking metrics report
+the share) or refuse them (``on_unconverged="raise"`` in the MPC policy).
 """
 
 from __future__ import annotations
@@ -82,6 +89,7 @@ class BoxQP:
         self.working_dtype = torch.float32 if (mixed_precision and wide) else hessian.dtype
         self.fast_iter, self.check_every = fast_iter, check_every
         self.last_iterations = 0  # ADMM iterations of the last solve (both phases)
+        self.last_solution: BoxQPSolution | None = None  # of the last solve
         self.diag = torch.diagonal(hessian).clone()
         self.condition_number = lam_max / lam_min
 
@@ -125,10 +133,11 @@ class BoxQP:
             iterations += extra
         x = torch.addmm(-(q @ self.inverse), z - w, self.rho * self.inverse)
         self.last_iterations = iterations
-        return BoxQPSolution(U=U, dual=w, iterations=iterations,
-                             primal_residual=(x - z).abs().amax(-1),
-                             kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
-                             kkt_tol=self.kkt_tol)
+        self.last_solution = BoxQPSolution(
+            U=U, dual=w, iterations=iterations, primal_residual=(x - z).abs().amax(-1),
+            kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
+            kkt_tol=self.kkt_tol)
+        return self.last_solution
 
     def _fast_phase(self, q, z, w, lo, hi, warm: bool):
         """ADMM in the working precision with exact polishes of settled active sets."""

@@ -3,7 +3,9 @@
 ``solve_mpc(A, B, z0, x_ref, Q, R, F, u_min, u_max, backend=...)`` returns U (batch, H, m)
 with z0 (batch, n), x_ref (batch, H, n') the references of steps t+1..t+H in the model's
 normalised state coordinates, Q weighting steps t+1..t+H-1, F step t+H, R every input and
-u_min, u_max (m,). Backends:
+u_min, u_max (m,); S > 0 adds the action-smoothing term sum_j ||u_j - u_{j-1}||_S^2 with
+u_{-1} = ``u_prev`` (batch, m), the last applied action (not in the paper; S = 0 default).
+Backends:
 
 - ``"torch"`` (hot path): condensation in torch, the batched ADMM + polish solver of
   :mod:`tkoop.control.box_qp`, implicit-differentiation backward (:mod:`tkoop.control.diff`);
@@ -49,9 +51,9 @@ class LinearMPC:
     """Eq. 5 for one model: condensed and factorised once, then :meth:`solve` per step."""
 
     def __init__(self, A: torch.Tensor, B: torch.Tensor, state_dim: int, horizon: int,
-                 Q, R, F, u_min: torch.Tensor, u_max: torch.Tensor, *,
+                 Q, R, F, u_min: torch.Tensor, u_max: torch.Tensor, *, S=0.0,
                  regularization: float = 0.0, **solver_kwargs) -> None:
-        self.condensed: CondensedMPC = condense(A, B, horizon, state_dim, Q, R, F)
+        self.condensed: CondensedMPC = condense(A, B, horizon, state_dim, Q, R, F, S)
         dtype = self.condensed.hessian.dtype
         self.lower = torch.as_tensor(u_min, dtype=dtype).repeat(horizon)
         self.upper = torch.as_tensor(u_max, dtype=dtype).repeat(horizon)
@@ -59,14 +61,23 @@ class LinearMPC:
         self.solver = BoxQP(self.condensed.hessian.detach(), self.lower, self.upper,
                             regularization=regularization, **solver_kwargs)
         self.horizon, self.action_dim = horizon, B.shape[1]
-        self.last_solution = None
+        self.solves = 0  # QPs solved so far (rows), and of them not meeting the KKT test
+        self.unconverged = 0
+
+    @property
+    def last_unconverged(self) -> torch.Tensor:
+        """(batch,) bool: rows of the last solve that missed the KKT test (the solver then
+        returns its best feasible point; see :mod:`tkoop.control.box_qp`)."""
+        return ~self.solver.last_solution.solved
 
     def solve(self, z0: torch.Tensor, x_ref: torch.Tensor,
               warm_start: torch.Tensor | None = None, u_min: torch.Tensor | None = None,
-              u_max: torch.Tensor | None = None) -> torch.Tensor:
+              u_max: torch.Tensor | None = None, u_prev: torch.Tensor | None = None
+              ) -> torch.Tensor:
         """U (batch, H, m); ``warm_start`` (batch, H, m), e.g. :meth:`shift` of the last U;
-        ``u_min``/``u_max`` (batch, m) override the bounds per row for this call."""
-        q = self.condensed.linear_term(z0, x_ref)
+        ``u_min``/``u_max`` (batch, m) override the bounds per row for this call; ``u_prev``
+        (batch, m) is the last applied action (needed when S != 0)."""
+        q = self.condensed.linear_term(z0, x_ref, u_prev)
         hessian = self.condensed.hessian
         if self.regularization:
             hessian = hessian + self.regularization * torch.eye(hessian.shape[0],
@@ -77,6 +88,8 @@ class LinearMPC:
             lower = u_min.to(q.dtype).repeat(1, self.horizon)
             upper = u_max.to(q.dtype).repeat(1, self.horizon)
         U = BoxQPFunction.apply(hessian, q, lower, upper, self.solver, flat)
+        self.solves += z0.shape[0]
+        self.unconverged += int(self.last_unconverged.sum())
         return U.reshape(z0.shape[0], self.horizon, self.action_dim)
 
     @staticmethod
@@ -86,8 +99,8 @@ class LinearMPC:
 
 
 def solve_mpc(A: torch.Tensor, B: torch.Tensor, z0: torch.Tensor, x_ref: torch.Tensor, Q, R, F,
-              u_min: torch.Tensor, u_max: torch.Tensor, *, backend: str = "torch",
-              **kwargs) -> torch.Tensor:
+              u_min: torch.Tensor, u_max: torch.Tensor, *, backend: str = "torch", S=0.0,
+              u_prev: torch.Tensor | None = None, **kwargs) -> torch.Tensor:
     """Solves Eq. 5 for a batch of states; see the module doc for shapes and backends.
 
     A double integrator (position, velocity; dt = 0.1 s) asked to reach position 1 within
@@ -108,29 +121,36 @@ def solve_mpc(A: torch.Tensor, B: torch.Tensor, z0: torch.Tensor, x_ref: torch.T
     """
     _, m, horizon, state_dim = _check(A, B, z0, x_ref, u_min, u_max)
     if backend == "torch":
-        return LinearMPC(A, B, state_dim, horizon, Q, R, F, u_min, u_max, **kwargs).solve(
-            z0, x_ref)
+        return LinearMPC(A, B, state_dim, horizon, Q, R, F, u_min, u_max, S=S,
+                         **kwargs).solve(z0, x_ref, u_prev=u_prev)
     if backend not in BACKENDS:
         raise TkoopConfigError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
-    condensed = condense(A, B, horizon, state_dim, Q, R, F)
-    q_sqrt, r_sqrt = diagonal_weights(condensed)
+    condensed = condense(A, B, horizon, state_dim, Q, R, F, S)
+    weights = diagonal_weights(condensed)  # q_sqrt, r_sqrt[, s_sqrt]
     problem = build_cvxpy_mpc(condensed, torch.as_tensor(u_min).double().numpy(),
                               torch.as_tensor(u_max).double().numpy())
     flat_ref = x_ref.reshape(x_ref.shape[0], -1)
+    batch = z0.shape[0]
+    if condensed.smoothing and u_prev is None:
+        raise TkoopConfigError("S != 0 needs u_prev, the last applied action (batch, m)")
     if backend == "cvxpylayers":
         # cvxpylayers' default SCS tolerance leaves errors of ~1e-3 in U; tighten it
         kwargs.setdefault("solver_args", {"eps": 1e-10, "max_iters": 100_000})
         layer = problem.layer()
-        batch = z0.shape[0]
-        (U,) = layer(z0.double(), flat_ref.double(), q_sqrt.double().expand(batch, -1),
-                     r_sqrt.double().expand(batch, -1), **kwargs)
+        params = [z0.double(), flat_ref.double(), weights[0].double().expand(batch, -1),
+                  weights[1].double().expand(batch, -1)]
+        if condensed.smoothing:
+            params += [u_prev.double(), weights[2].double().expand(batch, -1)]
+        (U,) = layer(*params, **kwargs)
         return U.to(z0.dtype).reshape(batch, horizon, m)
-    rows = [torch.as_tensor(problem.solve_clarabel(z.detach().double().numpy(),
-                                                   r.detach().double().numpy(),
-                                                   q_sqrt.detach().double().numpy(),
-                                                   r_sqrt.detach().double().numpy()))
-            for z, r in zip(z0, flat_ref)]
-    return torch.stack(rows).to(z0.dtype).reshape(z0.shape[0], horizon, m)
+    w = [v.detach().double().numpy() for v in weights]
+    rows = []
+    for b in range(batch):
+        extra = (u_prev[b].detach().double().numpy(), w[2]) if condensed.smoothing else ()
+        rows.append(torch.as_tensor(problem.solve_clarabel(
+            z0[b].detach().double().numpy(), flat_ref[b].detach().double().numpy(), w[0],
+            w[1], *extra)))
+    return torch.stack(rows).to(z0.dtype).reshape(batch, horizon, m)
 
 
 def released_closed_form(A: torch.Tensor, B: torch.Tensor, z0: torch.Tensor,

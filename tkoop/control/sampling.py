@@ -49,24 +49,32 @@ class SamplingMPCPolicy(nn.Module):
                 + self.r * U.square().sum((-1, -2)))
 
     @torch.no_grad()
-    def forward(self, state: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    def forward(self, state: torch.Tensor, reference: torch.Tensor,
+                u_min: torch.Tensor | None = None, u_max: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        """``u_min``/``u_max`` (N, m): per-robot boxes, intersected with the policy's own."""
         if not torch.isfinite(state).all():
             raise TkoopDataError("the state holds NaN or inf: no action from a broken state")
         n, m, h, k = state.shape[0], self.u_min.shape[0], self.horizon, self.k
         norm = self.model.normalizer
         x0_bar = norm.normalize(state)
         ref_bar = norm.normalize(reference[:, :h]).unsqueeze(1)
-        span = self.u_max - self.u_min
+        lo, hi = self.u_min.expand(n, m), self.u_max.expand(n, m)
+        if u_min is not None:
+            lo = torch.maximum(lo, u_min.to(lo.dtype))
+            hi = torch.minimum(hi, u_max.to(hi.dtype)).maximum(lo)
+        lo4, hi4 = lo[:, None, None], hi[:, None, None]  # (N, 1, 1, m)
+        span = hi4 - lo4
         best_U, best_cost = None, None
         mean = self._mean if (self._mean is not None and self._mean.shape[0] == n) else None
-        std = (0.25 * span).expand(n, h, m)
+        std = (0.25 * span[:, 0]).expand(n, h, m)
         for iteration in range(self.iterations):
             if iteration == 0 and mean is None:
-                U = self.u_min + span * torch.rand(n, k, h, m, generator=self.generator)
+                U = lo4 + span * torch.rand(n, k, h, m, generator=self.generator)
             else:
                 noise = torch.randn(n, k, h, m, generator=self.generator)
                 U = torch.maximum(torch.minimum(mean.unsqueeze(1) + std.unsqueeze(1) * noise,
-                                                self.u_max), self.u_min)
+                                                hi4), lo4)
             x_bar = self.model.rollout_normalized(
                 x0_bar.repeat_interleave(k, 0), U.reshape(n * k, h, m)).reshape(n, k, h, -1)
             cost = self.cost(x_bar, ref_bar, U)

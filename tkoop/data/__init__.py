@@ -7,6 +7,7 @@ from tkoop.data.dataset import (
     file_sha256,
     slice_replay_buffer,
 )
+from tkoop.data.sampler import WindowSampler, window_starts
 
 __all__ = ["DatasetMeta", "TrajectoryDataset", "TrajectoryUnion", "file_sha256",
-           "slice_replay_buffer"]
+           "slice_replay_buffer", "WindowSampler", "window_starts"]

@@ -37,6 +37,7 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers import SliceSampler
 
+from tkoop.data.sampler import WindowSampler
 from tkoop.errors import TkoopConfigError, TkoopDataError
 
 FORMAT = "tkoop-trajectories-v1"
@@ -262,15 +263,18 @@ class TrajectoryDataset:
 
     def replay_buffer(self, slice_len: int, batch_size: int,
                       generator: torch.Generator | None = None,
-                      traj_ids: torch.Tensor | None = None) -> TensorDictReplayBuffer:
+                      traj_ids: torch.Tensor | None = None,
+                      weighting: str = "window") -> TensorDictReplayBuffer:
         """Random replay over slices of ``slice_len`` consecutive steps of one trajectory:
         samples are ``[batch_size, slice_len]``; trajectories shorter than a slice are skipped
-        and no slice spans two trajectories (``SliceSampler`` over ``"traj_id"``).
+        and no slice spans two trajectories. ``weighting``: ``"window"`` draws uniformly over
+        all windows (:class:`~tkoop.data.sampler.WindowSampler`), ``"trajectory"`` draws a
+        trajectory uniformly, then a window in it (TorchRL's ``SliceSampler``).
 
         ``traj_ids`` restricts the replay to those trajectories (a copy of their rows, e.g.
         the training split); by default the buffer reads the memory map itself."""
         return slice_replay_buffer(self.rows, slice_len, batch_size, generator, traj_ids,
-                                   name=str(self.path))
+                                   name=str(self.path), weighting=weighting)
 
     def split_ids(self, held_out: float, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
         """(train ids, held-out ids): a seeded random split of the trajectory ids."""
@@ -284,17 +288,27 @@ class TrajectoryDataset:
                 "steps": len(self), "trajectories": self.num_trajectories}
 
 
+REPLAY_WEIGHTINGS = ("window", "trajectory")
+
+
 def slice_replay_buffer(rows: TensorDict, slice_len: int, batch_size: int,
                         generator: torch.Generator | None = None,
                         traj_ids: torch.Tensor | None = None,
-                        name: str = "the rows") -> TensorDictReplayBuffer:
+                        name: str = "the rows", weighting: str = "window"
+                        ) -> TensorDictReplayBuffer:
     """:meth:`TrajectoryDataset.replay_buffer` over any step rows with ``"traj_id"``."""
+    if weighting not in REPLAY_WEIGHTINGS:
+        raise TkoopConfigError(f"replay weighting must be one of {REPLAY_WEIGHTINGS}, got "
+                               f"{weighting!r}")
     if traj_ids is not None:
         rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
     if rows.shape[0] == 0:
         raise TkoopDataError(f"no rows to replay in {name}")
-    sampler = SliceSampler(slice_len=slice_len, traj_key="traj_id", strict_length=True,
-                           output_layout="batch_time", cache_values=True)
+    if weighting == "window":
+        sampler = WindowSampler(slice_len)
+    else:
+        sampler = SliceSampler(slice_len=slice_len, traj_key="traj_id", strict_length=True,
+                               output_layout="batch_time", cache_values=True)
     return TensorDictReplayBuffer(storage=TensorStorage(rows, max_size=rows.shape[0]),
                                   sampler=sampler, batch_size=batch_size * slice_len,
                                   generator=generator)
@@ -335,6 +349,7 @@ class TrajectoryUnion:
 
     def replay_buffer(self, slice_len: int, batch_size: int,
                       generator: torch.Generator | None = None,
-                      traj_ids: torch.Tensor | None = None) -> TensorDictReplayBuffer:
+                      traj_ids: torch.Tensor | None = None,
+                      weighting: str = "window") -> TensorDictReplayBuffer:
         return slice_replay_buffer(self._rows, slice_len, batch_size, generator, traj_ids,
-                                   name=self.path)
+                                   name=self.path, weighting=weighting)

@@ -13,12 +13,18 @@ For robot trajectories of T steps (T = 200 in the paper, 50 Hz) against their re
 Joint accelerations are finite differences of the joint velocities over one control
 period (the first step takes the second's). Quaternions are sign-aligned (q and -q are one
 rotation) before the difference. A robot fails at the first step whose per-step joint
-position error (1/J) ||j_t - j*_t||_1 exceeds eps_fail (Table 4); T_sur counts the steps
-before that (T when it never fails).
+position error (1/J) ||j_t - j*_t||_1 exceeds eps_fail (Table 4), or at the step given in
+``failed_at`` (e.g. a simulation that went unstable); T_sur counts the steps before that
+(T when it never fails).
 
-How failures enter the averages: each robot's errors are averaged over the steps it
-survived (at least its first step), then over robots, so that a robot lying on the
-ground does not add hundreds of steps of meaningless error; T_sur carries the failures.
+How failures enter the averages. By default the paper's definition: each robot's errors
+are averaged over all T steps (1/(T J) sum over t), so a robot keeps being measured after
+it fails. The survived-steps average, each robot's errors over the steps before its
+failure (at least its first step), is reported beside it as ``<metric>_survived``.
+
+Confidence intervals: :func:`summarize` gives, for each metric, the mean over robots and a
+95 % percentile-bootstrap interval of that mean (``<metric>_ci`` = [low, high]; 2000
+resamples of the robots, seeded, so the interval is reproducible).
 """
 
 from __future__ import annotations
@@ -48,6 +54,18 @@ class TrackingTrajectories:
         return torch.cat([acc[:, :1], acc], 1)
 
 
+@dataclass
+class TrackingMetrics:
+    """``summary``: floats (means over robots) and ``*_ci`` intervals; ``per_robot``: (N,)
+    tensors of the same metrics (what :func:`summarize` pools or bootstraps)."""
+
+    summary: dict
+    per_robot: dict[str, torch.Tensor]
+
+    def __getitem__(self, key: str):
+        return self.summary[key]
+
+
 def survival_steps(joint_error: torch.Tensor, eps_fail: float) -> torch.Tensor:
     """(N, T) per-step mean joint position error -> (N,) steps before the first failure.
 
@@ -63,9 +81,40 @@ def survival_steps(joint_error: torch.Tensor, eps_fail: float) -> torch.Tensor:
     return first
 
 
+def bootstrap_ci(values: torch.Tensor, level: float = 0.95, resamples: int = 2000,
+                 seed: int = 0) -> list[float]:
+    """Percentile-bootstrap interval [low, high] of the mean of ``values`` (N,).
+
+    >>> import torch
+    >>> low, high = bootstrap_ci(torch.arange(100.0))
+    >>> bool(low < 49.5 < high), round(high - low)     # about 2 x 1.96 x 29 / sqrt(100)
+    (True, 11)
+    """
+    v = values.double().reshape(-1)
+    if v.numel() == 0:
+        return [float("nan"), float("nan")]
+    g = torch.Generator().manual_seed(seed)
+    means = v[torch.randint(v.numel(), (resamples, v.numel()), generator=g)].mean(1)
+    tail = (1 - level) / 2
+    low, high = torch.quantile(means, torch.tensor([tail, 1 - tail], dtype=torch.float64))
+    return [float(low), float(high)]
+
+
+def summarize(per_robot: dict[str, torch.Tensor], ci: bool = True, seed: int = 0) -> dict:
+    """Means over robots of every per-robot metric, with ``<metric>_ci`` intervals."""
+    out: dict = {}
+    for key, values in per_robot.items():
+        out[key] = float(values.double().mean())
+        if ci:
+            out[f"{key}_ci"] = bootstrap_ci(values, seed=seed)
+    return out
+
+
 def tracking_metrics(measured: TrackingTrajectories, reference: TrackingTrajectories,
-                     eps_fail: float, dt: float = 0.02) -> dict[str, float | torch.Tensor]:
-    """The seven errors and T_sur, averaged over robots; per-robot values under ``per_robot``."""
+                     eps_fail: float, dt: float = 0.02, failed_at: torch.Tensor | None = None,
+                     ci: bool = True) -> TrackingMetrics:
+    """The seven errors (all-steps and survived-steps averages), T_sur and the share of
+    full-length runs, per robot and summarised over robots (see the module doc)."""
     if measured.joint_pos.shape != reference.joint_pos.shape:
         raise TkoopDataError(f"measured {tuple(measured.joint_pos.shape)} and reference "
                              f"{tuple(reference.joint_pos.shape)} joint trajectories differ")
@@ -80,12 +129,16 @@ def tracking_metrics(measured: TrackingTrajectories, reference: TrackingTrajecto
         "E_RLVE": (measured.root_lin_vel - reference.root_lin_vel).abs().mean(-1),
         "E_RAVE": (measured.root_ang_vel - reference.root_ang_vel).abs().mean(-1),
     }
+    horizon = per_step["E_JrPE"].shape[1]
     t_sur = survival_steps(per_step["E_JrPE"], eps_fail)
-    steps = torch.arange(per_step["E_JrPE"].shape[1])
-    alive = (steps[None] < t_sur[:, None].clamp_min(1)).float()  # (N, T)
-    per_robot = {k: (v * alive).sum(1) / alive.sum(1) for k, v in per_step.items()}
-    out: dict = {k: float(v.mean()) for k, v in per_robot.items()}
-    out["T_sur"] = float(t_sur.float().mean())
-    out["full_length_rate"] = float((t_sur == per_step["E_JrPE"].shape[1]).float().mean())
-    out["per_robot"] = {**per_robot, "T_sur": t_sur}
-    return out
+    if failed_at is not None:
+        t_sur = torch.minimum(t_sur, torch.as_tensor(failed_at, dtype=torch.long))
+    steps = torch.arange(horizon)
+    alive = (steps[None] < t_sur[:, None].clamp_min(1)).double()  # (N, T)
+    per_robot: dict[str, torch.Tensor] = {k: v.double().mean(1) for k, v in per_step.items()}
+    per_robot.update({f"{k}_survived": (v.double() * alive).sum(1) / alive.sum(1)
+                      for k, v in per_step.items()})
+    per_robot["T_sur"] = t_sur.double()
+    per_robot["full_length_rate"] = (t_sur == horizon).double()
+    summary = summarize(per_robot, ci=ci)
+    return TrackingMetrics(summary=summary, per_robot={**per_robot, "T_sur": t_sur})

@@ -1,5 +1,5 @@
 # D(0) and R for Flat-Unitree-Go2 from a walking-policy checkpoint (Appendix E.2).
-# CPU scale: 4096 initial trajectories of 100 steps (paper: 6e4) and 256 references of
+# CPU scale: 4096 initial trajectories of 100 steps (paper: 6e4) and 1024 references of
 # 500 steps (paper: 3000); see flat-go2-paper.yaml for the paper's counts.
 suite: flat-go2
 scale: cpu
@@ -13,9 +13,9 @@ initial:
   exploration: random         # the policy's own Gaussian: more varied postures than its mean
   capacity_factor: 4          # room for D_incre appended in place by Algorithm 1
 references:
-  num_trajectories: 256
+  num_trajectories: 1024      # >= 512 held out for evaluation, the rest feed D_incre
   length: 500                 # l_R (Table 5)
-  num_envs: 256
+  num_envs: 512
   exploration: deterministic  # demonstrations: the policy's mean action
   noise: 0.05                 # R-hat = R + U(-0.05, 0.05) (Section 4.3)
   noise_seed: 7

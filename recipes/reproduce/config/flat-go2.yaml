@@ -8,18 +8,21 @@ suite: flat-go2
 scale: cpu
 seed: 0
 policy: checkpoints/ppo/flat-go2/policy.pt
-out_dir: results/${suite}/${scale}
+out_dir: results/${suite}/${scale}/seed${seed}
 datasets:
   config_name: flat-go2      # recipes/datasets/config/<name>.yaml
   out_dir: data/${suite}/${scale}
   overrides: []
-rows: [incremental, no_data_increment, no_dim_increment, dkrl, dkac, dkuc, nndm,
-       incremental_all]      # incremental_all: Algorithm 1 without TrackConverge (diagnostic)
+rows: [incremental, incremental_t0, incremental_all, no_data_increment, no_dim_increment,
+       dkrl, dkac, dkuc, nndm]
+  # incremental: Algorithm 1 (TrackConverge on its chain); incremental_t0: its T(0);
+  # incremental_all: its last iteration (no TrackConverge, a diagnostic); ablations: their
+  # last iteration, so Table 2 compares equal iteration counts (iterations.md: all of them)
 reference_rows: [replay, ppo]
 protocols: [0.0, 0.5, 1.0, 2.0]   # push kick sizes [m/s]; 0 = plain (noisy start only)
 held_out: 0.1                # share of D(0) trajectories kept for E_pre(k)
 ks: [1, 3, 6, 9, 12, 15]     # Section 4.2
-eval_references: 64          # held out of R: evaluation only, never in D_incre
+eval_references: 512         # held out of R: evaluation only, never in D_incre
 increment_references: null   # null: all other references feed D_incre
 increment_offsets: [0, 150]  # each increment reference tracked from start 20 and 170
 eps_fail: null               # null: Table 4
@@ -40,7 +43,12 @@ model:
   dkrl_clusters: 5
   loss_variant: paper        # paper (Eq. 6) | released (the authors' train.py)
 train:
-  epochs: 12                 # J(0) [100]; J(j+1) = J(j), halved on collapse
+  epochs: [24, 19, 14]       # J(j) per iteration, the last repeating; halved on collapse.
+                             # The authors' Go2 schedule 50/40/30/30 scaled by 0.48 (their
+                             # J(j) falls as D(j) grows: about equal gradient steps per T(j))
+  replay_weighting: window   # window: every transition of D(j) equally likely (the authors'
+                             # loader, D_incre stored as windows); trajectory: TorchRL's
+                             # SliceSampler (a D_incre run of 200 steps weighs as one of 100)
   batch_size: 100
   lr: 1.0e-3
   seed: ${seed}
@@ -50,11 +58,16 @@ tracking:
   start_index: 20            # the authors' start
   horizon: 16                # H (Table 5)
   push_interval_s: 1.5       # IsaacLab push event
-  failure_margin: 10         # steps kept in D_incre after a robot fails
+  failure_margin: 10         # states kept in D_incre after a robot's first failing state
   seed: ${seed}
+  bounds: reference          # MPC box. reference: each reference's own action range, within
+                             # the joint range (the authors' clamp); joint: the joint range
+                             # (the paper's constraint set U)
+  reference_key: state_noisy # tracked: R-hat (paper); state: the clean R (a diagnostic)
 control:
   Q: 1.0                     # on the normalised state; F = Q (the authors' weights)
-  R: 1.0e-3                  # > 0: the Hessian stays positive definite
+  R: 1.0e-3                  # > 0: the Hessian stays positive definite (authors: 0)
+  S: 0.0                     # action smoothing sum ||u_j - u_j-1||^2 (paper / authors: none)
   nndm_candidates: 32        # random shooting (Nagabandi et al.)
   nndm_horizon: 8
   nndm_iterations: 1

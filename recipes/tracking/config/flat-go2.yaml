@@ -18,9 +18,12 @@ tracking:
   push_interval_s: 1.5       # IsaacLab push event
   failure_margin: 10
   seed: 0
+  bounds: reference          # reference: each reference's own action range (the authors'
+                             # clamp); joint: the joint range (the paper's constraint set U)
 mpc:
   Q: 1.0                     # on the normalised state; F = Q (the authors' weights)
   R: 1.0e-3                  # > 0: the Hessian stays positive definite
+  S: 0.0                     # action smoothing (not in the paper)
 nndm:
   num_candidates: 32
   horizon: 8

@@ -1,0 +1,120 @@
+"""Controlled experiments on a suite's trained models: one change per row (Flat-Go2 diagnosis).
+
+    python recipes/diagnose/diagnose.py                       # the rows of config/flat-go2.yaml
+    python recipes/diagnose/diagnose.py only=[reference_box]  # some rows
+
+Each row names a trained model (a checkpoint of the reproduction's run folder, e.g.
+``incremental/models/T0.pt``) and dotted overrides of the reproduction's config (controller
+side: ``tracking.bounds``, ``control.S``, ``tracking.reference_key``, ...). Every row tracks
+the same references with the same seeds: the held-out evaluation references under each of
+``protocols`` and the increment windows (plain), which are the set to choose settings on
+(the evaluation references only report). Per row: T_sur with its 95 % bootstrap interval,
+E_JrPE, E_JrAE, the share of unconverged QP solves and of unstable simulations, and the
+model's E_pre(1) and E_pre(15) on held-out D(0).
+
+Resumable: each finished row is saved in ``out_dir/rows/<name>.json`` and skipped on rerun
+(delete the file to redo a row). Writes ``out_dir/diagnosis.md`` and ``diagnosis.csv``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import sys
+import time
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
+from reproduce import load_reproduce_config, runner_for, suite_of  # noqa: E402
+
+from tkoop.data.dataset import write_json_atomic  # noqa: E402
+from tkoop.methods import load_model  # noqa: E402
+from tkoop.metrics import kstep_prediction_error  # noqa: E402
+from tkoop.rl import load_checkpoint  # noqa: E402
+
+
+def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protocols: list,
+            ks: tuple[int, ...]) -> dict:
+    cfg = OmegaConf.merge(base, OmegaConf.from_dotlist(
+        [f"{k}={v}" for k, v in (row.get("overrides") or {}).items()]))
+    method = str(row.get("method", "incremental"))
+    model = load_model(load_checkpoint(runs / row.model)).eval()
+    runner = runner_for(cfg, suite, method)
+    epre = kstep_prediction_error(model, suite.held_out, ks=ks, normalizer=suite.normalizer)
+    out = {"model": str(row.model), "method": method,
+           "overrides": OmegaConf.to_container(row.get("overrides") or {}),
+           "E_pre": {str(k): float(v) for k, v in epre.items()}, "tracking": {}}
+    start = time.perf_counter()
+    for push in protocols:
+        out["tracking"][f"eval, push {float(push)}"] = runner.track(
+            model, suite.eval_refs, float(push))["metrics"]
+    out["tracking"]["increment, push 0.0"] = runner.track(model, suite.increment_refs)["metrics"]
+    out["seconds"] = time.perf_counter() - start
+    return out
+
+
+def write_table(results: dict, out: pathlib.Path, title: str) -> None:
+    sets = sorted({s for r in results.values() for s in r["tracking"]},
+                  key=lambda s: (not s.startswith("increment"), s))
+    header = ["row", "change"]
+    for s in sets:
+        header += [f"T_sur ({s})", f"T_sur 95% CI ({s})"]
+    header += ["E_JrPE (eval plain)", "E_JrAE (eval plain)", "E_JrAE survived (eval plain)",
+               "QP unconverged share", "unstable share", "E_pre(1)", "E_pre(15)"]
+    rows = []
+    for name, r in results.items():
+        change = ", ".join(f"{k}={v}" for k, v in r["overrides"].items()) or "(none)"
+        line = [name, f"{r['model']}: {change}"]
+        for s in sets:
+            m = r["tracking"].get(s)
+            line += ([f"{m['T_sur']:.1f}", f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"]
+                     if m else ["", ""])
+        plain = r["tracking"]["eval, push 0.0"]
+        worst = max(m.get("qp_unconverged_share", 0.0) for m in r["tracking"].values())
+        line += [f"{plain['E_JrPE']:.4f}", f"{plain['E_JrAE']:.1f}",
+                 f"{plain['E_JrAE_survived']:.1f}", f"{worst:.2e}",
+                 f"{plain['unstable_share']:.3f}", f"{r['E_pre']['1']:.4f}",
+                 f"{r['E_pre'][str(max(int(k) for k in r['E_pre']))]:.4f}"]
+        rows.append(line)
+    with open(out / "diagnosis.csv", "w", newline="") as handle:
+        csv.writer(handle).writerows([header, *rows])
+    md = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    md += ["| " + " | ".join(r) + " |" for r in rows]
+    (out / "diagnosis.md").write_text("\n".join(md) + "\n")
+
+
+@hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(int(cfg.threads))
+    base = load_reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
+    base.progress = False
+    suite = suite_of(base)
+    runs = pathlib.Path(hydra.utils.to_absolute_path(base.out_dir)) / "runs"
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    (out / "rows").mkdir(parents=True, exist_ok=True)
+    results = {}
+    names = list(cfg.only) if cfg.get("only") else list(cfg.rows)
+    for name in cfg.rows:
+        path = out / "rows" / f"{name}.json"
+        if path.is_file():
+            results[name] = json.loads(path.read_text())
+        elif name in names:
+            results[name] = run_row(base, suite, runs, cfg.rows[name], list(cfg.protocols),
+                                    tuple(base.ks))
+            write_json_atomic(path, results[name])
+        else:
+            continue
+        t = results[name]["tracking"]
+        print(f"{name}: " + ", ".join(f"{s} {m['T_sur']:.1f}" for s, m in t.items()), flush=True)
+    write_table(results, out, f"Diagnosis, {base.suite} ({base.scale} scale, seed {base.seed}, "
+                f"{suite.eval_refs.shape[0]} held-out references, "
+                f"{suite.increment_refs.shape[0]} increment windows)")
+    print(f"table: {out}/diagnosis.md")
+
+
+if __name__ == "__main__":
+    main()
