@@ -91,3 +91,27 @@ def test_degenerate_problems_are_refused() -> None:
         ok.solve(torch.zeros(2, 5, dtype=torch.float64))
     with pytest.raises(TkoopConfigError, match="A must be"):
         condense(torch.eye(3), torch.ones(4, 2), 2, 2, 1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("share_fixed", [0.2, 0.8, 0.0, 1.0])
+def test_active_set_solve_equals_the_reduced_system(share_fixed: float) -> None:
+    """Both branches (solve on F when |F| <= |A|, through P = H^-1 on A otherwise) equal
+    the reduced system H_FF U_F = -(q + H b)_F solved row by row with torch.linalg.solve."""
+    from tkoop.control.box_qp import active_set_solve
+
+    g = torch.Generator().manual_seed(3)
+    d, n = 12, 6
+    root = torch.randn(d, d, generator=g, dtype=torch.float64)
+    H = root @ root.T + 0.1 * torch.eye(d, dtype=torch.float64)
+    q = torch.randn(n, d, generator=g, dtype=torch.float64)
+    fixed = torch.rand(n, d, generator=g) < share_fixed
+    fixed[0] = False  # rows with different counts, one with none fixed
+    values = torch.randn(n, d, generator=g, dtype=torch.float64)
+    U = active_set_solve(H, torch.linalg.inv(H), fixed, values, q)
+    for i in range(n):
+        F, A = ~fixed[i], fixed[i]
+        expected = values[i].clone()
+        if F.any():
+            rhs = -(q[i] + H[:, A] @ values[i, A])[F]
+            expected[F] = torch.linalg.solve(H[F][:, F], rhs)
+        torch.testing.assert_close(U[i], expected, atol=1e-10, rtol=1e-10)

@@ -24,7 +24,7 @@ TINY = ['datasets.overrides=["initial.num_trajectories=64","initial.num_envs=64"
         "model.hidden=32", "model.nndm_hidden=32", "tracking.steps=60", "progress=false",
         "threads=1"]
 OUTPUTS = ("metrics.json", "table.md", "table.csv", "kstep.md", "kstep.csv", "kstep.png",
-           "tracking.png", "iterations.csv")
+           "tracking.png", "iterations.csv", "iterations.md")
 
 
 def _run(out: pathlib.Path, data: pathlib.Path, *extra: str, kill_at: str | None = None,
@@ -58,24 +58,42 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     for name in OUTPUTS:
         assert (tmp_path / name).is_file(), name
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    rows = metrics["rows"]
-    assert set(rows) == {"incremental", "no_data_increment", "no_dim_increment", "dkrl",
-                         "dkac", "dkuc", "nndm", "incremental_all", "replay", "ppo"}
-    assert rows["incremental"]["latent_dims"][:2] == [40, 50]
-    assert set(rows["no_dim_increment"]["latent_dims"]) == {40}
-    steps = rows["no_data_increment"]["dataset_steps"]
-    assert len(set(steps)) == 1 and rows["incremental"]["dataset_steps"][1] > steps[0]
+    rows, chains = metrics["rows"], metrics["chains"]
+    assert set(rows) == {"incremental", "incremental_t0", "incremental_all",
+                         "no_data_increment", "no_dim_increment", "dkrl", "dkac", "dkuc",
+                         "nndm", "replay", "ppo"}
+    assert chains["incremental"]["latent_dims"] == [40, 50, 60]
+    assert chains["no_dim_increment"]["latent_dims"] == [40, 40, 40]
+    steps = chains["no_data_increment"]["dataset_steps"]
+    assert len(set(steps)) == 1 and chains["incremental"]["dataset_steps"][1] > steps[0]
+    # the ablations run as many iterations as Algorithm 1's chain (equal iteration counts)
+    assert {len(chains[c]["eval_T_sur"]) for c in ("incremental", "no_data_increment",
+                                                   "no_dim_increment")} == {3}
+    # Ours is the paper's TrackConverge on its chain (patience 1), worked out by hand
+    t = chains["incremental"]["increment_T_sur"]
+    expected = 0 if t[1] <= t[0] else (1 if t[2] <= t[1] else 2)
+    assert rows["incremental"]["selected_iteration"] == expected
+    assert rows["incremental_t0"]["selected_iteration"] == 0
+    assert rows["incremental_all"]["selected_iteration"] == 2
     for row in ("incremental", "dkrl", "nndm"):
         assert set(rows[row]["E_pre"]) == {"1", "3", "6", "9", "12", "15"}
-    for row in rows.values():
+    for name, row in rows.items():
         assert set(row["tracking"]) == {"0.0", "1.0"}
         for m in row["tracking"].values():
-            assert 0 <= m["T_sur"] <= 60 and m["E_JrPE"] >= 0
+            low, high = m["T_sur_ci"]
+            assert low <= m["T_sur"] <= high, name
+    # the plain protocol of a chain's row is that iteration's own evaluation, not a rerun
+    j = rows["incremental"]["selected_iteration"]
+    assert rows["incremental"]["tracking"]["0.0"]["T_sur"] == chains["incremental"][
+        "eval_T_sur"][j]
+    assert rows["incremental_t0"]["tracking"]["0.0"]["T_sur"] == chains["incremental"][
+        "eval_T_sur"][0]
     # the open-loop replay of the reference actions survives far longer than 1-epoch models
     assert rows["replay"]["tracking"]["0.0"]["T_sur"] > 30
     table = (tmp_path / "table.md").read_text()
     assert "Ours w/o Data.I." in table and "held-out, push 1.0" in table
-    assert "increment refs, plain" in table
+    assert "increment refs, plain" in table and "Ours, T(0) only" in table
+    assert "iterations.md" in OUTPUTS
     logs = list((tmp_path / "runs" / "incremental" / "logs").rglob("*.csv"))
     assert logs, "the CSV log of the incremental run is missing"
 
@@ -145,6 +163,7 @@ def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
     run = _run(tmp_path, data_dir, "algorithm.max_iterations=1",
                script="recipes/incremental/train.py")
     assert run.returncode == 0, run.stderr[-3000:]
-    rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    rows = metrics["rows"]
     assert list(rows) == ["incremental"] and list(rows["incremental"]["tracking"]) == ["0.0"]
-    assert rows["incremental"]["latent_dims"][0] == 40
+    assert metrics["chains"]["incremental"]["latent_dims"] == [40, 50]

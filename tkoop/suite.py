@@ -164,6 +164,9 @@ class SuiteRunner:
         """E_pre(k) on held-out D(0) (D(0)'s units) and the held-out references, plain."""
         epre = kstep_prediction_error(model, self.suite.held_out, ks=self.ks,
                                       normalizer=self.suite.normalizer)
-        metrics = self.track(model, self.suite.eval_refs)["metrics"]
+        out = self.track(model, self.suite.eval_refs)
+        metrics = out["metrics"]
+        # one reference's joint trajectories (Figure 3), so a later report needs no rerun
+        example = [out["joint_pos"][0].tolist(), out["ref_joint_pos"][0].tolist()]
         return {"E_pre": {str(k): v for k, v in epre.items()}, "eval_T_sur": metrics["T_sur"],
-                "eval_tracking": metrics}
+                "eval_tracking": metrics, "eval_example": example}

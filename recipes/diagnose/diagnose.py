@@ -35,24 +35,38 @@ from tkoop.data.dataset import write_json_atomic  # noqa: E402
 from tkoop.methods import load_model  # noqa: E402
 from tkoop.metrics import kstep_prediction_error  # noqa: E402
 from tkoop.rl import load_checkpoint  # noqa: E402
+from tkoop.tracking import replay_controller  # noqa: E402
+
+
+def box_center_controller(td) -> torch.Tensor:
+    """No model: the centre of each reference's action box, held (what the box alone does)."""
+    return 0.5 * (td["action_low"] + td["action_high"])
+
+
+CONTROLLERS = {"replay": replay_controller, "box_center": box_center_controller}
 
 
 def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protocols: list,
-            ks: tuple[int, ...]) -> dict:
+            ks: tuple[int, ...], increment_windows: int) -> dict:
     cfg = OmegaConf.merge(base, OmegaConf.from_dotlist(
         [f"{k}={v}" for k, v in (row.get("overrides") or {}).items()]))
     method = str(row.get("method", "incremental"))
-    model = load_model(load_checkpoint(runs / row.model)).eval()
+    controller = CONTROLLERS[row.controller] if row.get("controller") else None
+    model, epre = None, {}
+    if controller is None:
+        model = load_model(load_checkpoint(runs / row.model)).eval()
+        epre = kstep_prediction_error(model, suite.held_out, ks=ks, normalizer=suite.normalizer)
     runner = runner_for(cfg, suite, method)
-    epre = kstep_prediction_error(model, suite.held_out, ks=ks, normalizer=suite.normalizer)
-    out = {"model": str(row.model), "method": method,
+    out = {"model": str(row.get("model") or row.controller), "method": method,
            "overrides": OmegaConf.to_container(row.get("overrides") or {}),
            "E_pre": {str(k): float(v) for k, v in epre.items()}, "tracking": {}}
     start = time.perf_counter()
     for push in protocols:
         out["tracking"][f"eval, push {float(push)}"] = runner.track(
-            model, suite.eval_refs, float(push))["metrics"]
-    out["tracking"]["increment, push 0.0"] = runner.track(model, suite.increment_refs)["metrics"]
+            model, suite.eval_refs, float(push), controller)["metrics"]
+    windows = suite.increment_refs[:int(increment_windows)]
+    out["tracking"]["increment, push 0.0"] = runner.track(model, windows, 0.0,
+                                                          controller)["metrics"]
     out["seconds"] = time.perf_counter() - start
     return out
 
@@ -75,10 +89,12 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
                      if m else ["", ""])
         plain = r["tracking"]["eval, push 0.0"]
         worst = max(m.get("qp_unconverged_share", 0.0) for m in r["tracking"].values())
+        epre = r["E_pre"]
         line += [f"{plain['E_JrPE']:.4f}", f"{plain['E_JrAE']:.1f}",
                  f"{plain['E_JrAE_survived']:.1f}", f"{worst:.2e}",
-                 f"{plain['unstable_share']:.3f}", f"{r['E_pre']['1']:.4f}",
-                 f"{r['E_pre'][str(max(int(k) for k in r['E_pre']))]:.4f}"]
+                 f"{plain['unstable_share']:.3f}",
+                 f"{epre['1']:.4f}" if epre else "",
+                 f"{epre[str(max(int(k) for k in epre))]:.4f}" if epre else ""]
         rows.append(line)
     with open(out / "diagnosis.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *rows])
@@ -104,7 +120,7 @@ def main(cfg: DictConfig) -> None:
             results[name] = json.loads(path.read_text())
         elif name in names:
             results[name] = run_row(base, suite, runs, cfg.rows[name], list(cfg.protocols),
-                                    tuple(base.ks))
+                                    tuple(base.ks), int(cfg.increment_windows))
             write_json_atomic(path, results[name])
         else:
             continue

@@ -191,16 +191,23 @@ def chains_needed(cfg: DictConfig) -> list[str]:
 def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
     learners = {}
     max_iterations = int(cfg.algorithm.max_iterations)
+    stop = bool(cfg.algorithm.get("stop_at_convergence", False))
     for name in chains_needed(cfg):
         chain = CHAINS[name]
-        # every chain runs all its increments; TrackConverge is applied when selecting
+        iterations = max_iterations if chain.iterate else 0
+        if stop and chain.iterate and name != "incremental" and "incremental" in learners:
+            iterations = len(learners["incremental"].records) - 1  # equal iteration counts
+        # stop_at_convergence false: every chain runs all its increments and TrackConverge
+        # is applied when selecting; true: Algorithm 1's chain stops at TrackConverge
+        patience = int(cfg.algorithm.patience) if stop and name == "incremental" \
+            else max_iterations + 1
         inc = IncrementalConfig(latent_dim=int(cfg.model.latent_dim),
                                 latent_increment=int(cfg.algorithm.latent_increment),
-                                max_iterations=max_iterations if chain.iterate else 0,
+                                max_iterations=iterations,
                                 data_increment=chain.data_increment,
                                 dimension_increment=chain.dimension_increment,
                                 min_improvement=float(cfg.algorithm.min_improvement),
-                                patience=max_iterations + 1)
+                                patience=patience)
         runner = runner_for(cfg, suite, chain.method)
         learner = IncrementalLearner(
             runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
@@ -242,12 +249,16 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
         else:
             model = learners[row.chain].model(j)
         out = {"eval": {}}
+        record = learners[row.chain].records[j] if row.chain else {}
         for push in cfg.protocols:
+            if float(push) == 0.0 and "eval_example" in record:  # the chain's own evaluation
+                out["eval"][str(push)] = record["eval_tracking"]
+                out["example"] = tuple(torch.tensor(x) for x in record["eval_example"])
+                continue
             tracked = runner.track(model, suite.eval_refs, float(push), controller)
             out["eval"][str(push)] = tracked["metrics"]
             if float(push) == 0.0:
                 out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
-        record = learners[row.chain].records[j] if row.chain else {}
         if "increment_tracking" in record:
             out["increment"] = record["increment_tracking"]
         else:

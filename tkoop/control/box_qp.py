@@ -85,6 +85,7 @@ class BoxQP:
         self.max_iter, self.kkt_tol, self.polish_rtol = max_iter, kkt_tol, polish_rtol
         eye = torch.eye(d, dtype=hessian.dtype, device=hessian.device)
         self.inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian + self.rho * eye))
+        self.hessian_inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian))  # polish
         wide = hessian.dtype == torch.float64
         self.working_dtype = torch.float32 if (mixed_precision and wide) else hessian.dtype
         self.fast_iter, self.check_every = fast_iter, check_every
@@ -230,12 +231,60 @@ class BoxQP:
     def _polish_active(self, at_low: torch.Tensor, at_up: torch.Tensor, z: torch.Tensor,
                        q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
         """Exact solve on the free set F of a given active set (entries fixed at their
-        bounds), H_FF U_F = -(q + H b)_F, by preconditioned CG from ``z``."""
+        bounds): :func:`active_set_solve` with the precomputed H^-1 (``z`` unused: direct)."""
         fixed = at_low | at_up
         x_fixed = torch.where(at_low, lower, torch.where(at_up, upper, torch.zeros_like(z)))
-        return x_fixed + masked_solve(self.hessian, ~fixed, -q - x_fixed @ self.hessian,
-                                      x0=torch.where(fixed, torch.zeros_like(z), z),
-                                      rtol=self.polish_rtol)
+        return active_set_solve(self.hessian, self.hessian_inverse, fixed, x_fixed, q)
+
+
+def _padded_block(matrix: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Per row, the indices of ``mask`` (first, padded to the batch's largest count k), their
+    validity (n, k) and the principal submatrix matrix[idx, idx] (n, k, k) with identity
+    blocks on the padding (so that the padded entries solve to 0)."""
+    counts = mask.sum(-1)
+    k = int(counts.max())
+    order = torch.argsort((~mask).to(torch.int8), dim=-1, stable=True)[:, :k]
+    valid = torch.arange(k, device=mask.device)[None] < counts[:, None]
+    idx = torch.where(valid, order, torch.zeros_like(order))
+    block = matrix[idx[:, :, None], idx[:, None, :]]
+    eye = torch.eye(k, dtype=matrix.dtype, device=matrix.device).expand_as(block)
+    block = torch.where(valid[:, :, None] & valid[:, None, :], block, eye)
+    return idx, valid, block
+
+
+def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed: torch.Tensor,
+                     values: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    """argmin 1/2 U^T H U + q^T U subject to U_A = b_A (A: ``fixed``, b: ``values``), per row,
+    by a direct solve on whichever of the free set F or the active set A is smaller:
+
+    .. math::
+
+        \\mathcal H_{FF} U_F = -(q + \\mathcal H b)_F
+        \\quad\\text{or, with } P = \\mathcal H^{-1}, \\quad
+        P_{AA} \\lambda = b_A + (P q)_A, \\; U = P (E_A \\lambda - q)
+
+    (the second from the KKT conditions H U + q = E_A lambda). Each row costs one Cholesky
+    solve of size min(|F|, |A|) (padded to the batch's largest) instead of an iterative solve;
+    H_FF and P_AA are principal submatrices of SPD matrices, hence SPD."""
+    if not bool(fixed.any()):
+        return -(q @ hessian_inverse)
+    k_free, k_fixed = int((~fixed).sum(-1).max()), int(fixed.sum(-1).max())
+    if k_free == 0:
+        return values.clone()
+    if k_free <= k_fixed:  # solve on the free set
+        b = torch.where(fixed, values, torch.zeros_like(values))
+        idx, valid, block = _padded_block(hessian, ~fixed)
+        rhs = torch.where(valid, (-q - b @ hessian).gather(1, idx), torch.zeros_like(
+            q[:, :idx.shape[1]]))
+        u_free = torch.cholesky_solve(rhs.unsqueeze(-1), torch.linalg.cholesky(block)).squeeze(-1)
+        return b.scatter_add(1, idx, torch.where(valid, u_free, torch.zeros_like(u_free)))
+    U = -(q @ hessian_inverse)
+    idx, valid, block = _padded_block(hessian_inverse, fixed)
+    rhs = torch.where(valid, values.gather(1, idx) - U.gather(1, idx), torch.zeros_like(
+        U[:, :idx.shape[1]]))
+    lam = torch.cholesky_solve(rhs.unsqueeze(-1), torch.linalg.cholesky(block)).squeeze(-1)
+    full = torch.zeros_like(q).scatter_add(1, idx, torch.where(valid, lam, torch.zeros_like(lam)))
+    return torch.where(fixed, values, (full - q) @ hessian_inverse)
 
 
 def masked_solve(hessian: torch.Tensor, free: torch.Tensor, rhs: torch.Tensor,

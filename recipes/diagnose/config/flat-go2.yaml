@@ -5,6 +5,7 @@ reproduce_config: flat-go2      # recipes/reproduce/config/<name>.yaml: datasets
 reproduce_overrides: [seed=0]
 out_dir: results/diagnosis/flat-go2/cpu
 protocols: [0.0, 2.0]           # held-out references: plain and the strongest push
+increment_windows: 512          # the first windows of the increment set (start 20 of each)
 only: null                      # a list of row names to (re)compute; null: all missing rows
 threads: 2
 rows:
@@ -27,6 +28,12 @@ rows:
   smoothing_10:
     model: incremental/models/T0.pt
     overrides: {tracking.bounds: reference, control.S: 10.0}
+  # no model: what the reference box and the PD do alone
+  box_center:
+    controller: box_center
+    overrides: {tracking.bounds: reference}
+  replay:
+    controller: replay
   # baselines with the same controller
   dkuc_reference_box:
     model: dkuc/models/T0.pt

@@ -11,7 +11,9 @@ datasets:
   overrides: []
 eval_references: 600         # 20 % of R held out for evaluation
 increment_offsets: [0]
+protocols: [0.0, 0.5, 1.0, 2.0]
 algorithm:
   max_iterations: 10
+  stop_at_convergence: true  # the paper's loop: stop at TrackConverge
 train:
-  epochs: 100
+  epochs: 100                # J = 100 (Table 5) for every T(j)

@@ -19,7 +19,8 @@ rows: [incremental, incremental_t0, incremental_all, no_data_increment, no_dim_i
   # incremental_all: its last iteration (no TrackConverge, a diagnostic); ablations: their
   # last iteration, so Table 2 compares equal iteration counts (iterations.md: all of them)
 reference_rows: [replay, ppo]
-protocols: [0.0, 0.5, 1.0, 2.0]   # push kick sizes [m/s]; 0 = plain (noisy start only)
+protocols: [0.0, 1.0, 2.0]   # push kick sizes [m/s]; 0 = plain (noisy start only); the
+                             # paper has no push protocol (ours; 0.5 m/s also works)
 held_out: 0.1                # share of D(0) trajectories kept for E_pre(k)
 ks: [1, 3, 6, 9, 12, 15]     # Section 4.2
 eval_references: 512         # held out of R: evaluation only, never in D_incre
@@ -33,6 +34,10 @@ algorithm:
   max_iterations: 2          # increments after T(0); the paper: until TrackConverge
   min_improvement: 0.0       # TrackConverge: stop when T_sur does not grow
   patience: 1                # non-improving iterations before TrackConverge (paper: 1)
+  stop_at_convergence: false # false: every chain runs max_iterations and TrackConverge picks
+                             # Ours' model afterwards (same selection, and the ablations and
+                             # incremental_all see every iteration); true: Ours' chain stops
+                             # at TrackConverge and the ablations run as many iterations
 model:
   latent_dim: 384            # n(0) (Table 5)
   hidden: 256
