@@ -67,8 +67,15 @@ def main() -> None:
                           auto_register_policy_transforms=False)
     batch = next(iter(collector))
     collector.shutdown()
-    error = (batch["next", "state"][..., 0] - references[:, 1:batch.shape[1] + 1, 0]).abs()
-    print(f"{batch.numel()} frames; mean |theta - theta*| {float(error.mean()):.3f} rad; "
+    target = references[:, 1:batch.shape[1] + 1, 0]
+    error = (batch["next", "state"][..., 0] - target).abs()
+    x, idle = torch.zeros(num_envs, 2), []  # the same pendulum left alone (zero torque)
+    for _ in range(batch.shape[1]):
+        x = pendulum_step(x, torch.zeros(num_envs, 1))
+        idle.append(x[:, 0])
+    idle_error = (torch.stack(idle, 1) - target).abs()
+    print(f"{batch.numel()} frames; mean |theta - theta*| {float(error.mean()):.3f} rad "
+          f"(zero torque: {float(idle_error.mean()):.3f} rad); "
           f"torques in [{float(batch['action'].min()):.2f}, {float(batch['action'].max()):.2f}]")
 
 

@@ -81,7 +81,8 @@ def test_degenerate_problems_are_refused() -> None:
     with pytest.raises(TkoopSolverError, match="rank deficient.*R > 0"):
         BoxQP(mpc.hessian, -box, box)
     solver = BoxQP(mpc.hessian, -box, box, regularization=1e-6)  # documented fallback
-    assert solver.condition_number > 1
+    eig = torch.linalg.eigvalsh(mpc.hessian + 1e-6 * torch.eye(6, dtype=torch.float64))
+    assert solver.condition_number == pytest.approx(float(eig[-1] / eig[0]), rel=1e-6)
     with pytest.raises(TkoopConfigError, match="u_min > u_max"):
         BoxQP(mpc.hessian + torch.eye(6, dtype=torch.float64), box, -box)
     ok = BoxQP(mpc.hessian + torch.eye(6, dtype=torch.float64), -box, box)

@@ -176,3 +176,27 @@ def test_metadata_is_plain_json(tmp_path: pathlib.Path) -> None:
     meta = json.loads((tmp_path / "d" / "metadata.json").read_text())
     assert meta["num_steps"] == 10 and meta["robot"] == "go2" and meta["seed"] == 3
     assert meta["chunks"][0]["stop"] == 10
+
+
+def test_window_replay_weighs_every_window_equally() -> None:
+    """Ten trajectories of 101 rows and one of 201, windows of 17: uniform over windows the
+    long one holds 185 / (10 * 85 + 185) = 17.9 % of the draws; TorchRL's SliceSampler
+    (uniform over trajectories, ``weighting="trajectory"``) gives it 1 / 11 = 9.1 %."""
+    from tkoop.data import slice_replay_buffer
+
+    ids = torch.cat([torch.arange(10).repeat_interleave(101), torch.full((201,), 10)])
+    step = torch.cat([torch.arange(101).repeat(10), torch.arange(201)])
+    rows = TensorDict(state=step.float()[:, None], action=torch.zeros(len(ids), 1),
+                      traj_id=ids, batch_size=[len(ids)])
+    share = {}
+    for weighting in ("window", "trajectory"):
+        buffer = slice_replay_buffer(rows, 17, 4000, torch.Generator().manual_seed(0),
+                                     weighting=weighting)
+        batch = buffer.sample()
+        assert batch.batch_size == (4000, 17)
+        assert bool((batch["traj_id"] == batch["traj_id"][:, :1]).all())  # one trajectory
+        assert bool((batch["state"].diff(dim=1) == 1).all())  # consecutive steps
+        share[weighting] = float((batch["traj_id"][:, 0] == 10).float().mean())
+    # binomial standard error at n = 4000 is about 0.006
+    assert share["window"] == pytest.approx(185 / 1035, abs=0.02)
+    assert share["trajectory"] == pytest.approx(1 / 11, abs=0.02)

@@ -8,7 +8,8 @@ import importlib
 import pytest
 
 MODULES = ["tkoop.control.mpc", "tkoop.control.condensed", "tkoop.metrics.tracking",
-           "tkoop.models.koopman", "tkoop.incremental"]
+           "tkoop.models.koopman", "tkoop.incremental", "tkoop.data.sampler",
+           "tkoop.envs.kinematics"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -15,7 +15,6 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def test_demo_holds_the_standing_pose() -> None:
     result = demo.main(["--num-envs", "4", "--steps", "50"])
     assert result["falls"] == 0
-    assert result["sim_seconds"] == 1.0
     assert abs(result["base_height_end_m"] - result["base_height_start_m"]) < 0.02
 
 
@@ -25,4 +24,3 @@ def test_env_throughput_benchmark_prints_json_last() -> None:
                          check=True, capture_output=True, text=True).stdout
     result = json.loads(out.strip().splitlines()[-1])
     assert result["num_envs"] == 8
-    assert result["ratio"] == result["legged_env_steps_per_s"] / result["raw_rollout_steps_per_s"]

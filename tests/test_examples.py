@@ -50,7 +50,7 @@ def test_collector_examples(script: str, args: tuple[str, ...]) -> None:
     out = _run(script, *args).strip().splitlines()[-1]
     if script.startswith("mpc"):
         assert out.startswith("40 frames")
-        low, high = _numbers(out.split("torques in")[1])
-        assert -2.0 <= low <= high <= 2.0
+        mpc_error, idle_error = _numbers(out.split("|theta - theta*|")[1])[:2]
+        assert mpc_error < idle_error  # the MPC tracks: closer than the pendulum left alone
     else:
         assert out.startswith("go2: 800 frames")

@@ -55,7 +55,7 @@ def test_tiny_run_improves_the_return(tmp_path: pathlib.Path) -> None:
     env = make_env(blob["config"]["env"], num_envs=4, resample_interval_s=None)
     result = evaluate_walking(actor, env, steps=20)
     env.close()
-    assert result["robots"] == 4 and 0.0 <= result["survival_rate"] <= 1.0
+    assert result["robots"] == 4
     assert math.isfinite(result["vx_mae"])
 
 

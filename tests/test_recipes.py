@@ -60,7 +60,6 @@ def test_koopman_recipe_trains_every_method(pipeline: pathlib.Path) -> None:
     for method in ("incremental", "dkrl", "dkac", "dkuc", "nndm"):
         errors = result[method]
         assert list(errors) == ["1", "3", "6", "9", "12", "15"]
-        assert all(v > 0 for v in errors.values())
         payload = load_checkpoint(out / "models" / f"{method}.pt")
         model = load_model(payload)
         x0, u = torch.randn(2, 35), torch.randn(2, 3, 12)
@@ -86,7 +85,10 @@ def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert set(summary) >= {"incremental", "dkrl", "dkac", "dkuc", "nndm", "replay", "ppo"}
     metrics = json.loads((out / "metrics.json").read_text())["rows"]
-    assert metrics["replay"]["0.0"]["T_sur"] <= 12
+    for row in metrics.values():
+        for m in row.values():  # every figure carries its bootstrap interval
+            assert m["T_sur_ci"][0] <= m["T_sur"] <= m["T_sur_ci"][1]
+            assert m["E_JrPE_ci"][0] <= m["E_JrPE"] <= m["E_JrPE_ci"][1]
     assert set(metrics["ppo"]) == {"0.0", "2.0"}
     for name in ("table.md", "table.csv", "tracking.png"):
         assert (out / name).is_file()

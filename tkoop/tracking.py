@@ -41,7 +41,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from tkoop.envs import LeggedEnv
-from tkoop.envs.rotations import quat_to_matrix
+from tkoop.envs.kinematics import MjStateLayout, base_kinematics
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics import TrackingTrajectories, tracking_metrics
 
@@ -80,14 +80,16 @@ def references_tensor(trajectories: list[TensorDict]) -> TensorDict:
     return torch.stack(trajectories, 0)
 
 
+def _mj_layout(env: LeggedEnv) -> MjStateLayout:
+    return MjStateLayout(env.robot.model.nq, env.robot.model.nv)
+
+
 def start_state(env: LeggedEnv, refs: TensorDict, index: int, key: str = "state_noisy"
                 ) -> tuple[torch.Tensor, ...]:
     """qpos, qvel of the (noisy, by default) reference state at ``index`` (module doc)."""
     sl = env.layout.slices()
     x = refs[key][:, index].double()
-    mj = refs["mj_state"][:, index].double()
-    nq = env.robot.model.nq
-    qpos, qvel = mj[:, 1:1 + nq].clone(), mj[:, 1 + nq:1 + nq + env.robot.model.nv].clone()
+    qpos, qvel = (t.clone() for t in _mj_layout(env).split(refs["mj_state"][:, index].double()))
     qpos[:, env.robot.qpos_adr] = x[:, sl["joint_pos"]]
     qvel[:, env.robot.dof_adr] = x[:, sl["joint_vel"]]
     qpos[:, 2] = x[:, sl["base_height"]].squeeze(-1)
@@ -95,22 +97,22 @@ def start_state(env: LeggedEnv, refs: TensorDict, index: int, key: str = "state_
         quat = x[:, sl["base_quat"]]
         qpos[:, 3:7] = quat / quat.norm(dim=-1, keepdim=True)
     qvel[:, 0:3] = x[:, sl["base_lin_vel"]]
-    rot = torch.from_numpy(quat_to_matrix(qpos[:, 3:7].numpy()))
+    rot = torch.from_numpy(base_kinematics(qpos.numpy(), qvel.numpy()).rot)
     qvel[:, 3:6] = (rot.transpose(-1, -2) @ x[:, sl["base_ang_vel"]].unsqueeze(-1)).squeeze(-1)
     return qpos, qvel
 
 
 def _trajectories(env: LeggedEnv, states: torch.Tensor, mj_states: torch.Tensor
                   ) -> TrackingTrajectories:
-    sl, nq = env.layout.slices(), env.robot.model.nq
-    qpos, qvel = mj_states[..., 1:1 + nq].double(), mj_states[..., 1 + nq:].double()
-    quat = qpos[..., 3:7] / qpos[..., 3:7].norm(dim=-1, keepdim=True)
-    rot = torch.from_numpy(quat_to_matrix(quat.reshape(-1, 4).numpy())).reshape(
-        *quat.shape[:-1], 3, 3)
-    ang_w = (rot @ qvel[..., 3:6].unsqueeze(-1)).squeeze(-1)
+    sl = env.layout.slices()
+    qpos, qvel = _mj_layout(env).split(mj_states.double())
+    lead = qpos.shape[:-1]
+    kin = base_kinematics(qpos.reshape(-1, qpos.shape[-1]).numpy(),
+                          qvel.reshape(-1, qvel.shape[-1]).numpy())
+    as_tensor = lambda a: torch.from_numpy(np.ascontiguousarray(a)).reshape(*lead, -1)
     return TrackingTrajectories(states[..., sl["joint_pos"]].double(),
-                                states[..., sl["joint_vel"]].double(), qpos[..., 0:3], quat,
-                                qvel[..., 0:3], ang_w)
+                                states[..., sl["joint_vel"]].double(), qpos[..., 0:3],
+                                as_tensor(kin.quat), qvel[..., 0:3], as_tensor(kin.ang_vel_w))
 
 
 def mpc_controller(policy) -> Callable[[TensorDict], torch.Tensor]:

@@ -48,6 +48,7 @@ from torchrl.envs import EnvBase
 
 from tkoop.envs import rotations
 from tkoop.envs.config import LeggedEnvConfig
+from tkoop.envs.kinematics import BaseKinematics, MjStateLayout, base_kinematics
 from tkoop.envs.rewards import REWARD_TERMS, RewardInputs
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.robots import RobotModel, RobotSpec, get_robot_spec, load_robot
@@ -106,8 +107,9 @@ class LeggedEnv(EnvBase):
         model = self.robot.model
         self._nq, self._nv = model.nq, model.nv
         self._nstate = mujoco.mj_stateSize(model, _STATE_SPEC)
-        self._qpos = slice(1, 1 + self._nq)  # offsets inside the full physics state
-        self._qvel = slice(1 + self._nq, 1 + self._nq + self._nv)
+        self._mj = MjStateLayout(self._nq, self._nv)  # offsets inside the full physics state
+        self._qpos, self._qvel = self._mj.qpos, self._mj.qvel
+        self._height_column = self.layout.slices()["base_height"].start
         threads = num_threads or min(num_envs, os.cpu_count() or 1)
         self._pool = rollout.Rollout(nthread=threads)
         self._datas = [mujoco.MjData(model) for _ in range(threads)]
@@ -209,43 +211,44 @@ class LeggedEnv(EnvBase):
 
     # ----------------------------------------------------------- observations
     def _observe(self, sensordata: np.ndarray | None) -> TensorDict:
-        """Builds every output key from ``self._phys`` (and the last substep's sensors).
+        """Every output key from ``self._phys`` (and the last substep's sensors): the base
+        kinematics, the heading controller's yaw-rate command, then the outputs.
 
         Kinematics run in NumPy on the CPU-side physics state (tens of small
         ops; torch's per-op overhead would cost a tenth of the physics time).
         """
-        phys = self._phys
-        qpos, qvel = phys[:, self._qpos], phys[:, self._qvel]
-        quat = qpos[:, 3:7] / np.linalg.norm(qpos[:, 3:7], axis=-1, keepdims=True)
-        rot = rotations.quat_to_matrix(quat)  # (N, 3, 3), v_world = R v_body
-        lin_vel_w, ang_vel_b = qvel[:, 0:3], qvel[:, 3:6]  # MuJoCo free joint conventions
-        ang_vel_w = np.einsum("nij,nj->ni", rot, ang_vel_b)
-        lin_vel_b = np.einsum("nji,nj->ni", rot, lin_vel_w)
-        gravity_b = -rot[:, 2, :]  # R^T (0, 0, -1)
+        qpos, qvel = self._mj.split(self._phys)
+        kin = base_kinematics(qpos, qvel)
+        self._command[:, 2] = self._yaw_rate_command(kin.yaw)
+        return self._assemble(qpos, qvel, kin, sensordata)
+
+    def _assemble(self, qpos: np.ndarray, qvel: np.ndarray, kin: BaseKinematics,
+                  sensordata: np.ndarray | None) -> TensorDict:
+        """The paper's state, the policy observation and the reward inputs (``_cache``)."""
         joint_pos, joint_vel = qpos[:, self.robot.qpos_adr], qvel[:, self.robot.dof_adr]
-        blocks = [joint_pos, joint_vel, qpos[:, 2:3], lin_vel_w]
+        blocks = [joint_pos, joint_vel, qpos[:, 2:3], kin.lin_vel_w]  # StateLayout order
         if self.layout.with_orientation:
             blocks.append(qpos[:, 3:7])
-        blocks.append(ang_vel_w)
+        blocks.append(kin.ang_vel_w)
         state = np.concatenate(blocks, -1, dtype=np.float32)
-        base = np.concatenate([lin_vel_b, ang_vel_b, gravity_b, joint_pos, joint_vel], -1,
-                              dtype=np.float32)
-        base_t = torch.from_numpy(base).to(self.device)
-        self._command[:, 2] = self._yaw_rate_command(np.arctan2(rot[:, 1, 0], rot[:, 0, 0]))
-        j = self.spec.num_joints
-        observation = torch.cat([base_t[:, :9], self._command[:, :3], base_t[:, 9:9 + j] - self._q0,
-                                 base_t[:, 9 + j:], self._last_action - self._q0], -1)
-        self._cache = dict(lin_vel_b=base_t[:, 0:3], ang_vel_b=base_t[:, 3:6],
-                           gravity_b=base_t[:, 6:9], joint_pos=base_t[:, 9:9 + j],
-                           joint_vel=base_t[:, 9 + j:], base_z=state[:, 2 * j],
-                           up_z=rot[:, 2, 2])  # world z of the base z-axis = cos(tilt)
+        f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(
+            self.device)
+        joint_pos_t, joint_vel_t = f32(joint_pos), f32(joint_vel)
+        lin_vel_b, ang_vel_b, gravity_b = f32(kin.lin_vel_b), f32(kin.ang_vel_b), f32(
+            kin.gravity_b)
+        observation = torch.cat([lin_vel_b, ang_vel_b, gravity_b, self._command[:, :3],
+                                 joint_pos_t - self._q0, joint_vel_t,
+                                 self._last_action - self._q0], -1)
+        self._cache = dict(lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
+                           joint_pos=joint_pos_t, joint_vel=joint_vel_t,
+                           base_z=state[:, self._height_column], up_z=kin.up_z)
         if sensordata is not None:
             self._cache["torque"] = torch.from_numpy(
                 sensordata[:, -1, self._force_adr].astype(np.float32)).to(self.device)
             self._cache["base_contact"] = (sensordata[:, :, self.robot.base_contact_adr] > 0).any(1)
         return TensorDict(state=torch.from_numpy(state).to(self.device), observation=observation,
                           command=self._command.clone(),
-                          mj_state=torch.from_numpy(phys.copy()).to(self.device),
+                          mj_state=torch.from_numpy(self._phys.copy()).to(self.device),
                           batch_size=self.batch_size, device=self.device)
 
     # ------------------------------------------------------------------ reset
@@ -358,10 +361,13 @@ class LeggedEnv(EnvBase):
         terminated = torch.from_numpy(self._fallen() | unstable).to(self.device)
         if unstable.any():  # restart diverged robots on a fresh state; the others go on
             ids = torch.from_numpy(np.flatnonzero(unstable))
+            # a diverged robot's terms are not finite: it earns nothing on its last step
+            broken = torch.from_numpy(unstable).to(self.device)
+            terms = {k: torch.where(broken, torch.zeros_like(v), v) for k, v in terms.items()}
+            total = torch.where(broken, torch.zeros_like(total), total)
             self._phys[ids.numpy()] = self._default_states(ids)
             self.unstable_resets += len(ids)
             out = self._observe(self._sens_buf)
-            joint_acc[ids] = 0.0
         self._step_count += 1
         truncated = self._step_count >= self.cfg.max_episode_steps
         self._last_action = action
