@@ -250,6 +250,44 @@ def test_mpc_policy_recovers_the_actions_behind_a_reachable_reference() -> None:
         torch.testing.assert_close(td["action"], u_true[:, 0], atol=1e-4, rtol=0)
 
 
+def test_per_robot_boxes_in_every_policy_branch() -> None:
+    """Per-robot bounds (the authors' reference-range clamp) in the Koopman, DKRL (per
+    cluster) and DKAC (virtual input) branches: a box that contains the true actions
+    changes nothing, a degenerate box [a, a] returns a, and every action lies in its box."""
+    from tkoop.control.policy import KoopmanMPCPolicy
+    from tkoop.models import ControlAffineKoopmanModel, LocalKoopmanModel
+
+    g = torch.Generator().manual_seed(7)
+    u_true = 0.3 * torch.rand(3, H, M_IN, generator=g) - 0.15
+    x0 = torch.randn(3, NX, generator=g)
+    lo = torch.tensor([[-0.5, -0.5], [0.1, -0.02], [-0.2, 0.3]])
+    hi = torch.tensor([[0.5, 0.5], [0.1, 0.04], [0.2, 0.3]])  # row 1 entry 0, row 2 entry 1:
+    fixed = lo == hi                                            # degenerate boxes
+    for cls, kw in ((None, {}), (LocalKoopmanModel, {"num_clusters": 2}),
+                    (ControlAffineKoopmanModel, {})):
+        if cls is ControlAffineKoopmanModel:
+            torch.manual_seed(0)
+            model = cls(NX, M_IN, NX + 3, hidden=8, blocks=1)
+            ref = torch.randn(3, H, NX, generator=g)
+        else:
+            model, F, G = _exact_linear(cls, **kw)
+            if cls:
+                model.gmm.fit(torch.randn(50, NX), seed=0)
+            x, ref = x0, []
+            for k in range(H):
+                x = x @ F.T + u_true[:, k] @ G.T
+                ref.append(x)
+            ref = torch.stack(ref, 1)
+        policy = KoopmanMPCPolicy(model, H, -torch.ones(M_IN), torch.ones(M_IN), R=1e-9)
+        u = policy(x0, ref, lo, hi)
+        assert bool(((u >= lo - 1e-6) & (u <= hi + 1e-6)).all()), cls
+        torch.testing.assert_close(u[fixed], lo[fixed], atol=1e-6, rtol=0)
+        if cls is not ControlAffineKoopmanModel:
+            policy.reset()
+            wide = policy(x0, ref, -0.9 * torch.ones(3, M_IN), 0.9 * torch.ones(3, M_IN))
+            torch.testing.assert_close(wide, u_true[:, 0], atol=1e-4, rtol=0)
+
+
 class _LinearDelta(torch.nn.Module):
     """x_bar+ = x_bar + G u with an identity normaliser (a stand-in delta model)."""
 
