@@ -10,12 +10,16 @@ dkrl           LocalKoopmanModel (GMM, K = 5)      KoopmanKStepLoss (our reading
 nndm           DeltaDynamicsModel                  DeltaMSELoss (one step)
 =============  ==================================  =========================================
 
+:data:`METHOD_SPECS` is the one registry of the methods: model builder, loss and the
+controller that tracks with the model (the linear MPC of Eq. 5, or sampling MPC for NNDM).
+
 Common parameters follow Table 5 (n = 384 for Go2, hidden 256, 3 blocks, gamma 0.99,
 alpha 0.1); ``latent_dim`` is ignored by NNDM, which has no latent space.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -63,42 +67,68 @@ def dataset_statistics(dataset: TrajectoryDataset, traj_ids: torch.Tensor | None
             "states": x.float()}
 
 
+def _koopman(cls):
+    def build(state_dim, action_dim, n, cfg, stats, common, seed):
+        return cls(state_dim, action_dim, n, **common)
+    return build
+
+
+def _local_koopman(state_dim, action_dim, n, cfg, stats, common, seed):
+    model = LocalKoopmanModel(state_dim, action_dim, n, num_clusters=cfg.dkrl_clusters, **common)
+    model.gmm.fit(model.normalizer.normalize(stats["states"]), seed=seed)
+    return model
+
+
+def _delta(state_dim, action_dim, n, cfg, stats, common, seed):
+    return DeltaDynamicsModel(state_dim, action_dim, hidden=cfg.nndm_hidden, blocks=cfg.blocks,
+                              **{k: stats[k] for k in ("state_mean", "state_std", "action_mean",
+                                                       "action_std", "delta_mean",
+                                                       "delta_std")})
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """One method: how to build its model and its loss, and which controller tracks with it
+    (``"linear"``: the condensed QP of Eq. 5; ``"sampling"``: random shooting / CEM)."""
+
+    model: Callable[..., nn.Module]  # (n', m, n, cfg, stats, common kwargs, seed)
+    loss: Callable[[nn.Module, MethodConfig], LossModule]
+    controller: str
+
+
+METHOD_SPECS: dict[str, MethodSpec] = {
+    "incremental": MethodSpec(_koopman(KoopmanModel), lambda model, c: KoopmanKStepLoss(
+        model, gamma=c.gamma, alpha=c.alpha, variant=c.loss_variant), "linear"),
+    "dkrl": MethodSpec(_local_koopman, lambda model, c: KoopmanKStepLoss(
+        model, gamma=c.gamma, alpha=c.alpha, variant=c.loss_variant), "linear"),
+    "dkuc": MethodSpec(_koopman(KoopmanModel), lambda model, c: ShiMengKStepLoss(
+        model, gamma=c.gamma), "linear"),
+    "dkac": MethodSpec(_koopman(ControlAffineKoopmanModel), lambda model, c: ShiMengKStepLoss(
+        model, gamma=c.gamma, normalize_main=False), "linear"),
+    "nndm": MethodSpec(_delta, lambda model, c: DeltaMSELoss(model), "sampling"),
+}
+assert tuple(METHOD_SPECS) == ("incremental", "dkrl", "dkuc", "dkac", "nndm")
+
+
+def method_spec(method: str) -> MethodSpec:
+    if method not in METHOD_SPECS:
+        raise TkoopConfigError(f"unknown method {method!r}; choose one of {METHODS}")
+    return METHOD_SPECS[method]
+
+
 def build_model(method: str, state_dim: int, action_dim: int, cfg: MethodConfig,
                 stats: dict[str, torch.Tensor], latent_dim: int | None = None,
                 seed: int = 0) -> nn.Module:
     """A freshly initialised model of ``method`` normalised with ``stats``."""
-    n = latent_dim or cfg.latent_dim
+    spec = method_spec(method)
     common = dict(state_mean=stats["state_mean"], state_std=stats["state_std"],
                   hidden=cfg.hidden, blocks=cfg.blocks)
-    if method in ("incremental", "dkuc"):
-        return KoopmanModel(state_dim, action_dim, n, **common)
-    if method == "dkac":
-        return ControlAffineKoopmanModel(state_dim, action_dim, n, **common)
-    if method == "dkrl":
-        model = LocalKoopmanModel(state_dim, action_dim, n, num_clusters=cfg.dkrl_clusters,
-                                  **common)
-        x_bar = model.normalizer.normalize(stats["states"])
-        model.gmm.fit(x_bar, seed=seed)
-        return model
-    if method == "nndm":
-        return DeltaDynamicsModel(state_dim, action_dim, hidden=cfg.nndm_hidden,
-                                  blocks=cfg.blocks, **{k: stats[k] for k in (
-                                      "state_mean", "state_std", "action_mean", "action_std",
-                                      "delta_mean", "delta_std")})
-    raise TkoopConfigError(f"unknown method {method!r}; choose one of {METHODS}")
+    return spec.model(state_dim, action_dim, latent_dim or cfg.latent_dim, cfg, stats, common,
+                      seed)
 
 
 def build_loss(method: str, model: nn.Module, cfg: MethodConfig) -> LossModule:
-    if method in ("incremental", "dkrl"):
-        return KoopmanKStepLoss(model, gamma=cfg.gamma, alpha=cfg.alpha,
-                                variant=cfg.loss_variant)
-    if method == "dkuc":
-        return ShiMengKStepLoss(model, gamma=cfg.gamma)
-    if method == "dkac":
-        return ShiMengKStepLoss(model, gamma=cfg.gamma, normalize_main=False)
-    if method == "nndm":
-        return DeltaMSELoss(model)
-    raise TkoopConfigError(f"unknown method {method!r}; choose one of {METHODS}")
+    return method_spec(method).loss(model, cfg)
 
 
 _CLASSES = {"KoopmanModel": KoopmanModel, "ControlAffineKoopmanModel": ControlAffineKoopmanModel,

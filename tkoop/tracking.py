@@ -136,7 +136,9 @@ def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
     from tkoop.control.policy import KoopmanMPCPolicy
     from tkoop.control.sampling import SamplingMPCPolicy
 
-    if method == "nndm":
+    from tkoop.methods import method_spec
+
+    if method_spec(method).controller == "sampling":
         nndm = dict(nndm or {})
         policy = SamplingMPCPolicy(model, int(nndm.pop("horizon", 8)), u_min, u_max, Q=Q, R=R,
                                    seed=seed, **nndm)
