@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
@@ -182,3 +183,31 @@ def test_reference_box_confines_the_mpc_to_each_references_action_range() -> Non
     on_bound = ((acts - low[:, None]).abs() < 1e-6) | ((acts - high[:, None]).abs() < 1e-6)
     assert float(on_bound.float().mean()) > 0.05
     assert out["metrics"]["qp_unconverged_share"] == 0.0
+
+
+def test_start_state_reproduces_the_noisy_reference_state_quadruped_and_humanoid() -> None:
+    """start_state turns x_hat (the paper's state, no orientation for humanoids) back into
+    MuJoCo's qpos/qvel: resetting onto it gives back x_hat itself (for H1 the orientation,
+    absent from x, comes from the reference's MuJoCo state), so the noise is what starts."""
+    from tkoop.tracking import start_state
+
+    for robot in ("go2", "h1"):
+        env = make_tracking_env(robot, 3, steps=10)
+        td = env.reset()
+        rows = [td]
+        for _ in range(4):
+            td = env.rand_step(td)["next"]
+            rows.append(td)
+        refs = torch.stack([r.select("state", "mj_state", "command") for r in rows], 1)
+        noise = add_reference_noise(refs["state"], 0.05, seed=1)
+        if not env.layout.with_orientation:  # humanoids: x holds no quaternion to noise
+            assert noise.shape[-1] == 2 * env.spec.num_joints + 7
+        refs.set("state_noisy", noise)
+        qpos, qvel = start_state(env, refs, 3)
+        out = env.reset(TensorDict(qpos=qpos, qvel=qvel, batch_size=[3]), set_state=True)
+        expected = refs["state_noisy"][:, 3].clone()
+        if env.layout.with_orientation:  # the quaternion is renormalised
+            sl = env.layout.slices()["base_quat"]
+            expected[:, sl] = expected[:, sl] / expected[:, sl].norm(dim=-1, keepdim=True)
+        torch.testing.assert_close(out["state"], expected, atol=1e-5, rtol=1e-5)
+        env.close()

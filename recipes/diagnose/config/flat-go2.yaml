@@ -28,6 +28,13 @@ rows:
   smoothing_10:
     model: incremental/models/T0.pt
     overrides: {tracking.bounds: reference, control.S: 10.0}
+  # Algorithm 1's T(1) (n = 484, D(1) = D(0) + the T(0) MPC's tracking data) under both boxes
+  t1_joint_box:
+    model: incremental/models/T1.pt
+    overrides: {tracking.bounds: joint}
+  t1_reference_box:
+    model: incremental/models/T1.pt
+    overrides: {tracking.bounds: reference}
   # no model: what the reference box and the PD do alone
   box_center:
     controller: box_center
