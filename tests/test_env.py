@@ -183,7 +183,6 @@ def test_reward_is_the_weighted_sum_of_its_logged_terms() -> None:
         nxt = td["next"]
         total = sum(w * nxt["reward_terms", k] for k, w in cfg.reward.weights.items())
         torch.testing.assert_close(nxt["reward"], total * 0.02)
-        # action rate by hand on the actions just applied
         td = nxt
     env.close()
     # standing still with a zero command: lin-vel tracking exp(-|0 - v|^2/0.25) ~ 1
@@ -192,6 +191,43 @@ def test_reward_is_the_weighted_sum_of_its_logged_terms() -> None:
     td = env.step(td.set("action", _hold(env)))["next"]
     assert (td["reward_terms", "track_lin_vel_xy_exp"] > 0.99).all()
     assert (td["reward_terms", "flat_orientation_l2"] < 0.02).all()
+    env.close()
+
+
+def test_reward_terms_by_hand_from_mujoco() -> None:
+    """Four reward terms recomputed from the MuJoCo state with MuJoCo's own quaternion
+    routines (not the env's NumPy kinematics) and from the actions applied."""
+    import mujoco
+    import numpy as np
+
+    env = LeggedEnv("go2", num_envs=3, seed=1)
+    td = env.reset()
+    g = torch.Generator().manual_seed(0)
+    low, high = torch.as_tensor(env.robot.u_min), torch.as_tensor(env.robot.u_max)
+    previous = td["state"][:, :12].clone()  # reset: the last action is the held pose
+    nq = env.robot.model.nq
+    for _ in range(3):
+        action = (low + (high - low) * (0.3 + 0.4 * torch.rand(3, 12, generator=g))).float()
+        td = env.step(td.set("action", action))["next"]
+        mj = td["mj_state"].double().numpy()
+        for i in range(3):
+            qpos, qvel = mj[i, 1:1 + nq], mj[i, 1 + nq:]
+            conj = np.zeros(4)
+            mujoco.mju_negQuat(conj, qpos[3:7] / np.linalg.norm(qpos[3:7]))
+            v_body, gravity = np.zeros(3), np.zeros(3)
+            mujoco.mju_rotVecQuat(v_body, qvel[0:3], conj)  # world -> body
+            mujoco.mju_rotVecQuat(gravity, np.array([0.0, 0.0, -1.0]), conj)
+            joints = qpos[env.robot.qpos_adr]
+            by_hand = {
+                "lin_vel_z_l2": v_body[2] ** 2,
+                "flat_orientation_l2": gravity[0] ** 2 + gravity[1] ** 2,
+                "pose_deviation_l2": float(((joints - env.spec.default_pose) ** 2).sum()),
+                "action_rate_l2": float(((action[i] - previous[i]).double() ** 2).sum()),
+            }
+            for name, value in by_hand.items():
+                assert float(td["reward_terms", name][i]) == pytest.approx(value, rel=1e-4,
+                                                                           abs=1e-6), name
+        previous = action
     env.close()
 
 
