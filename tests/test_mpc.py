@@ -78,7 +78,7 @@ def test_per_row_bounds_match_clarabel_and_their_gradient_finite_differences() -
     A, B, z0, x_ref = _problem(5, batch=3)
     lo = torch.tensor([[-0.2, -1.0], [-0.05, -0.3], [-2.0, 0.1]], dtype=torch.float64)
     hi = torch.tensor([[0.3, 1.0], [0.05, 0.2], [2.0, 0.4]], dtype=torch.float64)
-    tight = {"polish_rtol": 1e-13, "kkt_tol": 1e-10}
+    tight = {"kkt_tol": 1e-10}
     wide = 10 * torch.ones(M_IN, dtype=torch.float64)
     mpc = LinearMPC(A, B, NX, H, WEIGHTS["Q"], WEIGHTS["R"], WEIGHTS["F"], -wide, wide,
                     **tight)
@@ -138,8 +138,8 @@ def test_torch_gradients_match_finite_differences_and_cvxpylayers() -> None:
     weights = torch.linspace(0.5, 1.5, 2 * H * M_IN, dtype=torch.float64).reshape(2, H, M_IN)
     q_diag = WEIGHTS["Q"].clone().requires_grad_(True)
 
-    # central differences at eps 1e-6 need U to ~1e-12: a tighter polish than control needs
-    tight = {"polish_rtol": 1e-13, "kkt_tol": 1e-10}
+    # central differences at eps 1e-6 need U to ~1e-12: a tighter KKT test than control needs
+    tight = {"kkt_tol": 1e-10}
 
     def objective(z, r, qd, backend="torch"):
         U = solve_mpc(A, B, z, r, Q=qd, R=WEIGHTS["R"], F=WEIGHTS["F"], u_min=lo, u_max=hi,

@@ -78,8 +78,7 @@ def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1
 
 @dataclass
 class ControlConfig:
-    Q: float | list[float] = 1.0  # on the normalised state (or one weight per state
-    # dimension); F = Q (the authors' weights)
+    Q: float = 1.0  # on the normalised state; F = Q (the authors' weights)
     R: float = 1e-3
     S: float = 0.0  # action smoothing sum_j ||u_j - u_{j-1}||^2 (0: the paper's Eq. 5)
     nndm_candidates: int = 32
@@ -137,10 +136,9 @@ class SuiteRunner:
 
     def controller(self, model: nn.Module, env):
         c = self.control
-        Q = torch.as_tensor(c.Q, dtype=torch.float64) if isinstance(c.Q, (list, tuple)) else c.Q
         return model_controller(self.method, model, torch.as_tensor(env.robot.u_min),
                                 torch.as_tensor(env.robot.u_max), self.tracking.horizon,
-                                Q=Q, R=c.R, S=c.S, seed=self.tracking.seed,
+                                Q=c.Q, R=c.R, S=c.S, seed=self.tracking.seed,
                                 nndm={"num_candidates": c.nndm_candidates,
                                       "horizon": c.nndm_horizon,
                                       "iterations": c.nndm_iterations})

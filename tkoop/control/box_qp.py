@@ -9,7 +9,7 @@ rho = sqrt(lambda_min lambda_max) of the Hessian), with (H + rho I)^{-1} compute
 model, so one iteration is one (N, d) x (d, d) product. The iterations run in float32 (half
 the memory traffic of float64, twice the GEMM rate) and, as soon as a row's active set has
 settled, the row is *polished* in float64: the reduced equality-constrained problem on the
-free set is solved by batched preconditioned conjugate gradients, and the polished point is
+free set is solved directly (:func:`active_set_solve`), and the polished point is
 kept where it satisfies the KKT conditions (feasible, zero gradient on free entries,
 gradient pointing outward on active ones) to ``kkt_tol``. The KKT test is the acceptance
 criterion, so float32 never decides the answer: rows it cannot settle continue in float64
@@ -55,7 +55,7 @@ class BoxQP:
     def __init__(self, hessian: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor, *,
                  rho: float | None = None, alpha: float = 1.6, eps_abs: float = 1e-7,
                  eps_rel: float = 1e-7, max_iter: int = 4000, kkt_tol: float = 1e-6,
-                 regularization: float = 0.0, polish_rtol: float = 1e-6,
+                 regularization: float = 0.0,
                  mixed_precision: bool = True, fast_iter: int = 1000, check_every: int = 20
                  ) -> None:
         d = hessian.shape[0]
@@ -82,7 +82,7 @@ class BoxQP:
         self.hessian, self.lower, self.upper = hessian, lower, upper
         self.rho = rho or math.sqrt(lam_min * lam_max)
         self.alpha, self.eps_abs, self.eps_rel = alpha, eps_abs, eps_rel
-        self.max_iter, self.kkt_tol, self.polish_rtol = max_iter, kkt_tol, polish_rtol
+        self.max_iter, self.kkt_tol = max_iter, kkt_tol
         eye = torch.eye(d, dtype=hessian.dtype, device=hessian.device)
         self.inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian + self.rho * eye))
         self.hessian_inverse = torch.cholesky_inverse(torch.linalg.cholesky(hessian))  # polish
@@ -164,7 +164,7 @@ class BoxQP:
                 if rows.numel():
                     row_lo = lo if lo.ndim == 1 else lo[rows]
                     row_hi = hi if hi.ndim == 1 else hi[rows]
-                    U_r = self._polish_active(at_low[rows], at_up[rows], z_w[rows].to(q.dtype),
+                    U_r = self._polish_active(at_low[rows], at_up[rows],
                                               q[rows], row_lo, row_hi)
                     ok = self.kkt_residual(U_r, q[rows], row_lo, row_hi) <= self.kkt_tol
                     U[rows[ok]] = U_r[ok]
@@ -224,16 +224,16 @@ class BoxQP:
         """Polish with the active set read from the ADMM duals y = rho w (OSQP's rule)."""
         y = self.rho * w  # y < 0: lower bound active, y > 0: upper bound active
         tol = 1e-9 * (1.0 + y.abs().amax(-1, keepdim=True))
-        x = self._polish_active(y < -tol, y > tol, z, q, lower, upper)
+        x = self._polish_active(y < -tol, y > tol, q, lower, upper)
         better = self.kkt_residual(x, q, lower, upper) <= self.kkt_residual(z, q, lower, upper)
         return torch.where(better[:, None], x, z), better
 
-    def _polish_active(self, at_low: torch.Tensor, at_up: torch.Tensor, z: torch.Tensor,
-                       q: torch.Tensor, lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
+    def _polish_active(self, at_low: torch.Tensor, at_up: torch.Tensor, q: torch.Tensor,
+                       lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
         """Exact solve on the free set F of a given active set (entries fixed at their
-        bounds): :func:`active_set_solve` with the precomputed H^-1 (``z`` unused: direct)."""
+        bounds): :func:`active_set_solve` with the precomputed H^-1."""
         fixed = at_low | at_up
-        x_fixed = torch.where(at_low, lower, torch.where(at_up, upper, torch.zeros_like(z)))
+        x_fixed = torch.where(at_low, lower, torch.where(at_up, upper, torch.zeros_like(q)))
         return active_set_solve(self.hessian, self.hessian_inverse, fixed, x_fixed, q)
 
 

@@ -48,7 +48,6 @@ class KoopmanMPCPolicy(nn.Module):
                                    f"{on_unconverged!r}")
         self.model = model.eval()
         self.horizon, self.warm_start, self.on_unconverged = horizon, warm_start, on_unconverged
-        self.smoothing = bool(torch.as_tensor(S).abs().max() > 0)
         self.u_min = torch.as_tensor(u_min, dtype=torch.float64)
         self.u_max = torch.as_tensor(u_max, dtype=torch.float64)
         F = Q if F is None else F
@@ -64,6 +63,7 @@ class KoopmanMPCPolicy(nn.Module):
             self.mpcs = [LinearMPC(A.detach().double(), B.detach().double(), n, horizon, Q, R,
                                    F, self.u_min, self.u_max, S=S,
                                    regularization=regularization)]
+        self.smoothing = self.mpcs[0].condensed.smoothing
         self._warm: torch.Tensor | None = None
         self._last_action: torch.Tensor | None = None
 

@@ -81,6 +81,18 @@ def survival_steps(joint_error: torch.Tensor, eps_fail: float) -> torch.Tensor:
     return first
 
 
+def _resample_index(n: int, resamples: int, seed: int) -> torch.Tensor:
+    """(resamples, n) indices of the robots drawn with replacement, seeded."""
+    return torch.randint(n, (resamples, n), generator=torch.Generator().manual_seed(seed))
+
+
+def _percentile_interval(values: torch.Tensor, index: torch.Tensor, level: float) -> list[float]:
+    means = values.double().reshape(-1)[index].mean(1)
+    tail = (1 - level) / 2
+    low, high = torch.quantile(means, torch.tensor([tail, 1 - tail], dtype=torch.float64))
+    return [float(low), float(high)]
+
+
 def bootstrap_ci(values: torch.Tensor, level: float = 0.95, resamples: int = 2000,
                  seed: int = 0) -> list[float]:
     """Percentile-bootstrap interval [low, high] of the mean of ``values`` (N,).
@@ -90,23 +102,23 @@ def bootstrap_ci(values: torch.Tensor, level: float = 0.95, resamples: int = 200
     >>> bool(low < 49.5 < high), round(high - low)     # about 2 x 1.96 x 29 / sqrt(100)
     (True, 11)
     """
-    v = values.double().reshape(-1)
-    if v.numel() == 0:
+    if values.numel() == 0:
         return [float("nan"), float("nan")]
-    g = torch.Generator().manual_seed(seed)
-    means = v[torch.randint(v.numel(), (resamples, v.numel()), generator=g)].mean(1)
-    tail = (1 - level) / 2
-    low, high = torch.quantile(means, torch.tensor([tail, 1 - tail], dtype=torch.float64))
-    return [float(low), float(high)]
+    return _percentile_interval(values, _resample_index(values.numel(), resamples, seed), level)
 
 
-def summarize(per_robot: dict[str, torch.Tensor], ci: bool = True, seed: int = 0) -> dict:
-    """Means over robots of every per-robot metric, with ``<metric>_ci`` intervals."""
+def summarize(per_robot: dict[str, torch.Tensor], ci: bool = True, seed: int = 0,
+              resamples: int = 2000) -> dict:
+    """Means over robots of every per-robot metric, with ``<metric>_ci`` intervals (one
+    resampling of the robots shared by all metrics, as :func:`bootstrap_ci` draws it)."""
     out: dict = {}
+    n = len(next(iter(per_robot.values()))) if per_robot else 0
+    index = _resample_index(n, resamples, seed) if ci and n else None
     for key, values in per_robot.items():
         out[key] = float(values.double().mean())
         if ci:
-            out[f"{key}_ci"] = bootstrap_ci(values, seed=seed)
+            out[f"{key}_ci"] = (_percentile_interval(values, index, 0.95) if index is not None
+                                else [float("nan"), float("nan")])
     return out
 
 
