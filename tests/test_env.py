@@ -259,6 +259,13 @@ def test_a_diverging_robot_is_reset_and_counted_while_the_others_go_on() -> None
     assert env.unstable_resets == 1
     assert torch.isfinite(td["state"]).all()
     assert td["state"][1, 12:24].abs().max() == 0  # back on a fresh standing state
+    assert torch.isfinite(td["observation"]).all()
+    terms = torch.cat([v for v in td["reward_terms"].values()], -1)
+    assert td["reward"][1].item() == 0.0 and terms[1].abs().max() == 0  # earns nothing
+    assert terms[[0, 2]].abs().sum() > 0 and torch.isfinite(terms).all()
+    # the next step starts from the fresh state: finite, and its joint speeds from rest
+    td = env.step(td.set("action", _hold(env)))["next"]
+    assert torch.isfinite(td["state"]).all() and not td["terminated"][1].item()
     env.close()
 
 

@@ -3,6 +3,7 @@ TrackConverge, and exact resumption after an interrupted iteration."""
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 import pytest
@@ -12,7 +13,7 @@ from torch import nn
 
 from tkoop import TkoopConfigError, TkoopDataError
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
-from tkoop.incremental import IncrementalConfig, IncrementalLearner
+from tkoop.incremental import IncrementalConfig, IncrementalLearner, IterationRecord
 
 A_TRUE = torch.tensor([[0.9, 0.2], [-0.1, 0.8]])
 B_TRUE = torch.tensor([[0.0], [0.5]])
@@ -113,15 +114,15 @@ def test_algorithm_grows_n_and_d_and_stops_on_track_converge(tmp_path, initial) 
     cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=5)
     records = _learner(tmp_path / "run", initial, cfg, calls).run(progress=False)
     # T(2) did not improve on T(1): stop there (TrackConverge), T(1) is returned
-    assert [r["latent_dim"] for r in records] == [4, 7, 10]
+    assert [r.latent_dim for r in records] == [4, 7, 10]
     increment_rows = 5 + 9 + 9  # the failed robot keeps 5 of its 9 rows
-    steps = [r["dataset_steps"] for r in records]
+    steps = [r.dataset_steps for r in records]
     assert steps == [len(initial), len(initial) + increment_rows,
                      len(initial) + 2 * increment_rows]
-    assert [r["train"]["rows"] for r in records] == [s - n for s, n in zip(
+    assert [r.train["rows"] for r in records] == [s - n for s, n in zip(
         steps, [6, 9, 12])]  # one transition fewer than rows per trajectory
     learner = _learner(tmp_path / "run", initial, cfg, Callables([0.0]))
-    assert learner.converged and learner.best["iteration"] == 1
+    assert learner.converged and learner.best.iteration == 1
     assert TrajectoryDataset.load(tmp_path / "run" / "increments").num_trajectories == 6
 
 
@@ -132,8 +133,8 @@ def test_ablation_switches(tmp_path, initial, data_increment, dimension_incremen
                             dimension_increment=dimension_increment)
     records = _learner(tmp_path / "run", initial, cfg, Callables([1.0, 2.0, 3.0])).run(
         progress=False)
-    dims = [r["latent_dim"] for r in records]
-    steps = [r["dataset_steps"] for r in records]
+    dims = [r.latent_dim for r in records]
+    steps = [r.dataset_steps for r in records]
     assert dims == ([4, 7, 10] if dimension_increment else [4, 4, 4])
     assert (steps[0] == steps[-1]) == (not data_increment)
 
@@ -154,7 +155,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, initial, fail_on) 
     # equal up to LAPACK's last-bit differences between calls
     assert len(resumed) == len(reference)
     for got, want in zip(resumed, reference):
-        assert _flat(got) == pytest.approx(_flat(want), rel=1e-9)
+        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
     a = TrajectoryDataset.load(tmp_path / "a" / "increments")
     b = TrajectoryDataset.load(tmp_path / "b" / "increments")
     assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
@@ -167,7 +168,7 @@ def test_patience_lets_the_loop_pass_a_dip(tmp_path, initial) -> None:
     # 5 < 10 is one dip (patience 2 goes on), 20 improves, 15 and 12 do not: stop after T(4)
     assert len(records) == 5
     learner = _learner(tmp_path / "run", initial, cfg, Callables([0.0]))
-    assert learner.converged and learner.best["iteration"] == 2
+    assert learner.converged and learner.best.iteration == 2
 
 
 def test_bootstrap_shares_iterations(tmp_path, initial) -> None:
@@ -181,9 +182,9 @@ def test_bootstrap_shares_iterations(tmp_path, initial) -> None:
     target = _learner(tmp_path / "b", initial, longer, calls)
     target.bootstrap(source, iterations=3)
     records = target.run(progress=False)
-    assert [r["latent_dim"] for r in records] == [4, 7, 10, 13]
+    assert [r.latent_dim for r in records] == [4, 7, 10, 13]
     assert calls.calls["train"] == 1  # only T(3) was trained
-    assert records[3]["dataset_steps"] == records[2]["dataset_steps"] + 23
+    assert records[3].dataset_steps == records[2].dataset_steps + 23
 
 
 def test_a_changed_config_is_refused(tmp_path, initial) -> None:
@@ -208,3 +209,16 @@ def test_truncate_and_union(tmp_path, initial) -> None:
     sample = union.replay_buffer(3, 4).sample()
     assert sample.batch_size == torch.Size([4, 3])
     assert bool((sample.get("traj_id") == sample.get("traj_id")[:, :1]).all())
+
+
+def test_iteration_records_read_back_from_both_state_json_layouts() -> None:
+    record = IterationRecord(iteration=1, latent_dim=7, dataset_steps=90, increment_steps=23,
+                             train={"epochs": 3}, evaluation={"E_pre": {"1": 0.5}},
+                             increment_T_sur=12.5, increment_tracking={"T_sur": 12.5})
+    assert IterationRecord.from_json(json.loads(json.dumps(record.to_json()))) == record
+    # the flat layout of runs started before IterationRecord: evaluation keys at top level
+    flat = {k: v for k, v in record.to_json().items() if k != "evaluation"}
+    assert IterationRecord.from_json({**flat, "E_pre": {"1": 0.5}}) == record
+    baseline = IterationRecord.from_json({"iteration": 0, "latent_dim": 4, "dataset_steps": 5,
+                                          "increment_steps": 0, "train": {}, "seconds": 1.0})
+    assert baseline.increment_T_sur is None and baseline.evaluation == {}

@@ -20,7 +20,9 @@ the loop is independent of the robot, model and controller:
   (keys ``metrics``, ``data`` [N, T], ``valid`` [N, T]): its data become D_incre, its
   T_sur decides TrackConverge;
 - ``evaluate(model) -> dict``: any further per-iteration figures (E_pre(k) on held-out
-  D(0), tracking of the held-out references).
+  D(0), tracking of the held-out references; JSON-serialisable).
+
+Each iteration leaves one :class:`IterationRecord` in ``records`` (and in ``state.json``).
 
 The ablations of Sections 4.4-4.5 are switches: ``data_increment=False`` keeps D = D(0),
 ``dimension_increment=False`` keeps n = n(0). A baseline is ``max_iterations=0``.
@@ -48,7 +50,8 @@ import shutil
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
 
 import torch
 from torch import nn
@@ -86,6 +89,34 @@ class IncrementalConfig:
                                    "max_iterations >= 0 and patience >= 1 are required")
 
 
+@dataclass
+class IterationRecord:
+    """What iteration j of Algorithm 1 left behind (one entry of ``state.json``)."""
+
+    iteration: int  # j
+    latent_dim: int  # n(j)
+    dataset_steps: int  # rows of D(j) that T(j) was trained on
+    increment_steps: int  # rows of increments/ (D_incre(1..j)) when T(j) was trained
+    train: dict[str, Any]  # the train callback's summary (epochs, final_loss, ...)
+    evaluation: dict[str, Any] = field(default_factory=dict)  # the evaluate callback's output
+    increment_T_sur: float | None = None  # T_sur of T(j) on the increment references
+    increment_tracking: dict[str, Any] | None = None  # their tracking metrics
+    seconds: float = 0.0  # wall time of the iteration (training, tracking, evaluation)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, payload: dict[str, Any]) -> IterationRecord:
+        """Also reads the flat records of runs started before this class existed (the
+        evaluation's keys beside the others)."""
+        known = {f.name for f in fields(cls)}
+        if "evaluation" not in payload:
+            payload = {**{k: v for k, v in payload.items() if k in known},
+                       "evaluation": {k: v for k, v in payload.items() if k not in known}}
+        return cls(**payload)
+
+
 TrainFn = Callable[..., tuple[nn.Module, dict]]  # (n, D, traj_ids, iteration=j)
 TrackFn = Callable[[nn.Module], dict]
 EvaluateFn = Callable[[nn.Module], dict]
@@ -113,7 +144,7 @@ class IncrementalLearner:
         self._save_model, self._load_model = save_model, load_model
         self.loggers, self.name = loggers, name
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.records: list[dict] = []
+        self.records: list[IterationRecord] = []
         state = self.dir / "state.json"
         if state.is_file():
             saved = json.loads(state.read_text())
@@ -124,7 +155,7 @@ class IncrementalLearner:
                     f"{self.dir} holds a run with another configuration ({saved['config']}, "
                     f"D(0) of {saved['initial_steps']} rows): pick a new run directory, or "
                     f"delete this one to start over")
-            self.records = saved["records"]
+            self.records = [IterationRecord.from_json(r) for r in saved["records"]]
 
     # ------------------------------------------------------------------ public
     @property
@@ -135,18 +166,18 @@ class IncrementalLearner:
             return False
         if len(self.records) > self.cfg.max_iterations:
             return True
-        scores = [r["increment_T_sur"] for r in self.records]
+        scores = [r.increment_T_sur for r in self.records]
         return track_converge_stop(scores, self.cfg.patience,
                                    self.cfg.min_improvement) is not None
 
     @property
-    def best(self) -> dict:
+    def best(self) -> IterationRecord:
         """The record with the highest T_sur on the increment references (the earliest on a
         tie): the model Algorithm 1 returns (T(j) when T(j+1) stopped improving)."""
         if not self.records:
             raise TkoopConfigError("no iteration has finished yet: call run() first")
-        return max(self.records, key=lambda r: (r.get("increment_T_sur", -math.inf),
-                                                -r["iteration"]))
+        return max(self.records, key=lambda r: (
+            -math.inf if r.increment_T_sur is None else r.increment_T_sur, -r.iteration))
 
     def model(self, iteration: int) -> nn.Module:
         return self._load_model(load_checkpoint(self._model_path(iteration)))
@@ -160,29 +191,27 @@ class IncrementalLearner:
         copied = other.records[:iterations]
         for record in copied:
             for kind in ("models", "tracking"):
-                source = other.dir / kind / f"T{record['iteration']}.pt"
+                source = other.dir / kind / f"T{record.iteration}.pt"
                 if source.is_file():
                     (self.dir / kind).mkdir(exist_ok=True)
                     shutil.copyfile(source, self.dir / kind / source.name)
-        if copied[-1]["increment_steps"] > 0:
+        if copied[-1].increment_steps > 0:
             # dirs_exist_ok: a bootstrap killed before its commit is simply redone
             shutil.copytree(other.dir / "increments", self.dir / "increments",
                             dirs_exist_ok=True)
             increments = TrajectoryDataset.load(self.dir / "increments")
-            increments.truncate(copied[-1]["increment_steps"])
-        self.records = [dict(r) for r in copied]
-        if not (self.cfg.data_increment and other.cfg.data_increment):
-            for r in self.records:
-                r["increment_steps"] = 0
+            increments.truncate(copied[-1].increment_steps)
+        keep_data = self.cfg.data_increment and other.cfg.data_increment
+        self.records = [r if keep_data else replace(r, increment_steps=0) for r in copied]
         self._commit()
         for record in self.records:
             self._log(record)
 
-    def run(self, progress: bool = True) -> list[dict]:
+    def run(self, progress: bool = True) -> list[IterationRecord]:
         """Runs (or resumes) Algorithm 1 until TrackConverge or ``max_iterations``."""
         increments = self._increments()
         if increments is not None:
-            increments.truncate(self.records[-1]["increment_steps"] if self.records else 0)
+            increments.truncate(self.records[-1].increment_steps if self.records else 0)
         while not self.converged:
             j = len(self.records)
             start = time.perf_counter()
@@ -193,18 +222,20 @@ class IncrementalLearner:
                 increments = self._append_increment(j, increments)
                 _fault_point("extend", j)
             record = self._iteration(j, n, increments)
-            record["seconds"] = time.perf_counter() - start
+            record.seconds = time.perf_counter() - start
             self.records.append(record)
             self._commit()
             self._log(record)
             if progress:
-                print(f"[{self.name}] T({j}): n {n}, |D| {record['dataset_steps']}, "
-                      f"T_sur increment refs {record.get('increment_T_sur', float('nan')):.1f}"
-                      f" ({record['seconds']:.0f} s)")
+                score = record.increment_T_sur
+                print(f"[{self.name}] T({j}): n {n}, |D| {record.dataset_steps}, T_sur "
+                      f"increment refs {math.nan if score is None else score:.1f} "
+                      f"({record.seconds:.0f} s)")
         return self.records
 
     # ------------------------------------------------------------------ steps
-    def _iteration(self, j: int, n: int, increments: TrajectoryDataset | None) -> dict:
+    def _iteration(self, j: int, n: int, increments: TrajectoryDataset | None
+                   ) -> IterationRecord:
         inc_steps = len(increments) if increments is not None else 0
         data = TrajectoryUnion([(self.initial, len(self.initial)),
                                 *([(increments, inc_steps)] if increments is not None else [])])
@@ -219,15 +250,14 @@ class IncrementalLearner:
             _fault_point("train", j)
             save_checkpoint(path, {**self._save_model(model, summary), "summary": summary})
         model.eval()
-        record = {"iteration": j, "latent_dim": n, "dataset_steps": int(data.rows[
-            torch.isin(data.rows.get("traj_id"), ids)].shape[0]), "increment_steps": inc_steps,
-            "train": {k: v for k, v in summary.items() if k != "history"}}
+        record = IterationRecord(
+            iteration=j, latent_dim=n, increment_steps=inc_steps,
+            dataset_steps=int(data.rows[torch.isin(data.rows.get("traj_id"), ids)].shape[0]),
+            train={k: v for k, v in summary.items() if k != "history"})
         if self.cfg.max_iterations > 0:
-            tracked = self._tracking(j, model)
-            metrics = tracked["metrics"]
-            record["increment_T_sur"] = float(metrics["T_sur"])
-            record["increment_tracking"] = metrics
-        record.update(self._evaluate(model))
+            metrics = self._tracking(j, model)["metrics"]
+            record.increment_T_sur, record.increment_tracking = float(metrics["T_sur"]), metrics
+        record.evaluation = self._evaluate(model)
         return record
 
     def _tracking(self, j: int, model: nn.Module) -> dict:
@@ -276,19 +306,19 @@ class IncrementalLearner:
     def _commit(self) -> None:
         write_json_atomic(self.dir / "state.json", {
             "name": self.name, "config": asdict(self.cfg), "initial_steps": len(self.initial),
-            "records": self.records})
+            "records": [r.to_json() for r in self.records]})
 
-    def _log(self, record: dict) -> None:
-        flat = {"iteration": record["iteration"], "latent_dim": record["latent_dim"],
-                "dataset_steps": record["dataset_steps"]}
-        for key, value in record.items():
+    def _log(self, record: IterationRecord) -> None:
+        as_json = record.to_json()
+        flat = {}
+        for key, value in [*as_json.pop("evaluation").items(), *as_json.items()]:
             if isinstance(value, dict):
                 flat.update({f"{key}/{k}": v for k, v in value.items()
                              if isinstance(v, (int, float))})
             elif isinstance(value, (int, float)):
                 flat[key] = value
         for logger in self.loggers:
-            logger.log_metrics(flat, step=record["iteration"])
+            logger.log_metrics(flat, step=record.iteration)
 
 
 def track_converge_stop(scores: list[float], patience: int = 1,

@@ -9,12 +9,15 @@
   (``increment_offsets``), so one reference yields several 200-step windows of D_incre.
 
 :class:`SuiteRunner` turns a method's configuration into the ``train`` / ``track`` /
-``evaluate`` callables of :class:`tkoop.incremental.IncrementalLearner`.
+``evaluate`` callables of :class:`tkoop.incremental.IncrementalLearner`; what ``evaluate``
+stores in each :class:`~tkoop.incremental.IterationRecord` reads back as a
+:class:`HeldOutEvaluation`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import torch
 from tensordict import TensorDict
@@ -34,6 +37,35 @@ from tkoop.tracking import (
     track,
 )
 from tkoop.training import TrainConfig, train_world_model
+
+
+@dataclass(frozen=True)
+class HeldOutEvaluation:
+    """One model on the suite's held-out data: E_pre(k) on held-out D(0) and the tracking
+    of the held-out references (plain protocol). Stored as JSON in
+    :attr:`IterationRecord.evaluation <tkoop.incremental.IterationRecord.evaluation>`."""
+
+    E_pre: dict[str, float]  # str(k) -> E_pre(k), in D(0)'s units
+    tracking: dict[str, Any]  # tracking metrics (T_sur, E_JrPE, ..., *_ci)
+    example: tuple[list, list]  # the first reference: (joint_pos, ref_joint_pos) [T, m]
+
+    @property
+    def T_sur(self) -> float:
+        return float(self.tracking["T_sur"])
+
+    def to_json(self) -> dict[str, Any]:
+        return {"E_pre": self.E_pre, "eval_T_sur": self.T_sur, "eval_tracking": self.tracking,
+                "eval_example": list(self.example)}
+
+    @classmethod
+    def from_json(cls, payload: dict[str, Any]) -> HeldOutEvaluation:
+        return cls(E_pre=payload["E_pre"], tracking=payload["eval_tracking"],
+                   example=tuple(payload["eval_example"]))
+
+    @classmethod
+    def of(cls, record) -> HeldOutEvaluation:
+        """The evaluation stored in an :class:`~tkoop.incremental.IterationRecord`."""
+        return cls.from_json(record.evaluation)
 
 
 @dataclass
@@ -159,12 +191,13 @@ class SuiteRunner:
         return self.track(model, self.suite.increment_refs)
 
     def evaluate(self, model: nn.Module) -> dict:
-        """E_pre(k) on held-out D(0) (D(0)'s units) and the held-out references, plain."""
+        """E_pre(k) on held-out D(0) (D(0)'s units) and the held-out references, plain: a
+        :class:`HeldOutEvaluation` as JSON (the learner stores it in the record)."""
         epre = kstep_prediction_error(model, self.suite.held_out, ks=self.ks,
                                       normalizer=self.suite.normalizer)
         out = self.track(model, self.suite.eval_refs)
         metrics = out["metrics"]
         # one reference's joint trajectories (Figure 3), so a later report needs no rerun
-        example = [out["joint_pos"][0].tolist(), out["ref_joint_pos"][0].tolist()]
-        return {"E_pre": {str(k): v for k, v in epre.items()}, "eval_T_sur": metrics["T_sur"],
-                "eval_tracking": metrics, "eval_example": example}
+        example = (out["joint_pos"][0].tolist(), out["ref_joint_pos"][0].tolist())
+        return HeldOutEvaluation({str(k): v for k, v in epre.items()}, metrics,
+                                 example).to_json()

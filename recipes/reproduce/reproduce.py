@@ -52,7 +52,7 @@ from tkoop.reporting import (
 )
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
-from tkoop.suite import ControlConfig, SuiteRunner, load_suite
+from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
 
@@ -117,7 +117,7 @@ def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -
         return 0
     if row.select == "last":
         return len(records) - 1
-    return track_converge_selection([r["increment_T_sur"] for r in records],
+    return track_converge_selection([r.increment_T_sur for r in records],
                                     int(cfg.algorithm.patience),
                                     float(cfg.algorithm.min_improvement))
 
@@ -249,18 +249,19 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
         else:
             model = learners[row.chain].model(j)
         out = {"eval": {}}
-        record = learners[row.chain].records[j] if row.chain else {}
+        record = learners[row.chain].records[j] if row.chain else None
+        evaluation = HeldOutEvaluation.of(record) if record else None
         for push in cfg.protocols:
-            if float(push) == 0.0 and "eval_example" in record:  # the chain's own evaluation
-                out["eval"][str(push)] = record["eval_tracking"]
-                out["example"] = tuple(torch.tensor(x) for x in record["eval_example"])
+            if float(push) == 0.0 and evaluation:  # the chain's own evaluation
+                out["eval"][str(push)] = evaluation.tracking
+                out["example"] = tuple(torch.tensor(x) for x in evaluation.example)
                 continue
             tracked = runner.track(model, suite.eval_refs, float(push), controller)
             out["eval"][str(push)] = tracked["metrics"]
             if float(push) == 0.0:
                 out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
-        if "increment_tracking" in record:
-            out["increment"] = record["increment_tracking"]
+        if record and record.increment_tracking is not None:
+            out["increment"] = record.increment_tracking
         else:
             out["increment"] = runner.track(model, suite.increment_refs, 0.0,
                                             controller)["metrics"]
@@ -282,7 +283,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
     for row, r in results.items():
         table[row]["increment refs, plain"] = r["increment"]
     write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
-    epre = {row: learners[r["chain"]].records[r["iteration"]]["E_pre"]
+    epre = {row: HeldOutEvaluation.of(learners[r["chain"]].records[r["iteration"]]).E_pre
             for row, r in results.items() if r["chain"]}
     write_kstep_table(epre, list(cfg.ks), out / "kstep",
                       f"k-step prediction error on held-out D(0), {title}", LABELS)
@@ -300,16 +301,18 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
         if r["chain"]:
             record = learners[r["chain"]].records[r["iteration"]]
             entry.update(chain=r["chain"], selected_iteration=r["iteration"],
-                         latent_dim=record["latent_dim"], E_pre=record["E_pre"])
+                         latent_dim=record.latent_dim,
+                         E_pre=HeldOutEvaluation.of(record).E_pre)
         metrics["rows"][row] = entry
     for name, learner in learners.items():
+        evaluations = [HeldOutEvaluation.of(x) for x in learner.records]
         metrics["chains"][name] = {
-            "latent_dims": [x["latent_dim"] for x in learner.records],
-            "dataset_steps": [x["dataset_steps"] for x in learner.records],
-            "increment_T_sur": [x.get("increment_T_sur") for x in learner.records],
-            "eval_T_sur": [x["eval_T_sur"] for x in learner.records],
-            "eval_T_sur_ci": [x["eval_tracking"].get("T_sur_ci") for x in learner.records],
-            "train_seconds": sum(x["seconds"] for x in learner.records)}
+            "latent_dims": [x.latent_dim for x in learner.records],
+            "dataset_steps": [x.dataset_steps for x in learner.records],
+            "increment_T_sur": [x.increment_T_sur for x in learner.records],
+            "eval_T_sur": [e.T_sur for e in evaluations],
+            "eval_T_sur_ci": [e.tracking.get("T_sur_ci") for e in evaluations],
+            "train_seconds": sum(x.seconds for x in learner.records)}
     write_json_atomic(out / "metrics.json", metrics)
 
 
@@ -321,15 +324,17 @@ def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: 
     lines = []
     for name, learner in learners.items():
         for r in learner.records:
-            inc, ev = r.get("increment_tracking", {}), r["eval_tracking"]
+            evaluation = HeldOutEvaluation.of(r)
+            inc, ev = r.increment_tracking or {}, evaluation.tracking
             fmt_ci = lambda m: "" if "T_sur_ci" not in m else \
                 f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"
-            lines.append([name, r["iteration"], r["latent_dim"], r["dataset_steps"],
-                          r["train"].get("epochs", ""), f"{r['train']['final_loss']:.4f}",
+            lines.append([name, r.iteration, r.latent_dim, r.dataset_steps,
+                          r.train.get("epochs", ""), f"{r.train['final_loss']:.4f}",
                           f"{inc['T_sur']:.1f}" if inc else "", fmt_ci(inc),
                           f"{ev['T_sur']:.1f}", fmt_ci(ev), f"{ev['E_JrPE']:.4f}",
-                          f"{ev['E_JrAE']:.1f}", *[f"{r['E_pre'][str(k)]:.4f}" for k in cfg.ks],
-                          round(r["seconds"], 1)])
+                          f"{ev['E_JrAE']:.1f}",
+                          *[f"{evaluation.E_pre[str(k)]:.4f}" for k in cfg.ks],
+                          round(r.seconds, 1)])
     with open(out / "iterations.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *lines])
     md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",

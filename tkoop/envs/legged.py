@@ -346,6 +346,10 @@ class LeggedEnv(EnvBase):
         expected_time = self._phys[:, 0] + self.cfg.decimation * self.robot.model.opt.timestep
         self._phys[:] = self._state_buf[:, -1]
         unstable = self._find_unstable(expected_time)
+        if unstable.any():  # restart diverged robots on a fresh state; the others go on
+            ids = torch.from_numpy(np.flatnonzero(unstable))
+            self._phys[ids.numpy()] = self._default_states(ids)
+            self.unstable_resets += len(ids)
         out = self._observe(self._sens_buf)
         c = self._cache
         joint_acc = (c["joint_vel"] - self._last_joint_vel) / self.control_dt
@@ -359,15 +363,11 @@ class LeggedEnv(EnvBase):
         if self.cfg.reward.clip_nonnegative:
             total = total.clamp_min(0.0)
         terminated = torch.from_numpy(self._fallen() | unstable).to(self.device)
-        if unstable.any():  # restart diverged robots on a fresh state; the others go on
-            ids = torch.from_numpy(np.flatnonzero(unstable))
-            # a diverged robot's terms are not finite: it earns nothing on its last step
+        if unstable.any():  # a diverged robot earns nothing on its last step (its sensors
+            # and velocities are not finite, and its state is already the fresh one)
             broken = torch.from_numpy(unstable).to(self.device)
             terms = {k: torch.where(broken, torch.zeros_like(v), v) for k, v in terms.items()}
             total = torch.where(broken, torch.zeros_like(total), total)
-            self._phys[ids.numpy()] = self._default_states(ids)
-            self.unstable_resets += len(ids)
-            out = self._observe(self._sens_buf)
         self._step_count += 1
         truncated = self._step_count >= self.cfg.max_episode_steps
         self._last_action = action
