@@ -135,7 +135,6 @@ def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
     iterations)."""
     from tkoop.control.policy import KoopmanMPCPolicy
     from tkoop.control.sampling import SamplingMPCPolicy
-
     from tkoop.methods import method_spec
 
     if method_spec(method).controller == "sampling":

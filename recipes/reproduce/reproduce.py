@@ -56,6 +56,7 @@ from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suit
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
 
+
 @dataclass(frozen=True)
 class Chain:
     """One run of :class:`IncrementalLearner`: a method with Algorithm 1's switches."""
