@@ -222,3 +222,14 @@ def test_iteration_records_read_back_from_both_state_json_layouts() -> None:
     baseline = IterationRecord.from_json({"iteration": 0, "latent_dim": 4, "dataset_steps": 5,
                                           "increment_steps": 0, "train": {}, "seconds": 1.0})
     assert baseline.increment_T_sur is None and baseline.evaluation == {}
+
+
+def test_the_last_iteration_can_go_untracked(tmp_path, initial) -> None:
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=2, patience=3)
+    calls = Callables([1.0, 2.0, 3.0])
+    learner = _learner(tmp_path / "run", initial, cfg, calls)
+    learner.track_last = False
+    records = learner.run(progress=False)
+    assert calls.calls["track"] == 2  # T(0) and T(1) feed D_incre; T(2)'s would feed nothing
+    assert [r.increment_T_sur for r in records] == [1.0, 2.0, None]
+    assert learner.best.iteration == 1 and learner.converged

@@ -75,6 +75,14 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     assert rows["incremental"]["selected_iteration"] == expected
     assert rows["incremental_t0"]["selected_iteration"] == 0
     assert rows["incremental_all"]["selected_iteration"] == 2
+    # track_increment_refs: needed. TrackConverge reads every iteration of Ours' chain and
+    # D_incre every earlier one; an ablation's last iteration and the baselines go untracked
+    assert None not in t
+    for chain in ("no_data_increment", "no_dim_increment"):
+        assert chains[chain]["increment_T_sur"][2] is None
+        assert None not in chains[chain]["increment_T_sur"][:2]
+    assert rows["incremental_t0"]["increment_tracking"]["T_sur"] == t[0]
+    assert all(rows[r]["increment_tracking"] is None for r in ("dkuc", "nndm", "replay"))
     for row in ("incremental", "dkrl", "nndm"):
         assert set(rows[row]["E_pre"]) == {"1", "3", "6", "9", "12", "15"}
     for name, row in rows.items():

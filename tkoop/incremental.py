@@ -136,8 +136,12 @@ class IncrementalLearner:
                  track: TrackFn, evaluate: EvaluateFn,
                  save_model: Callable[[nn.Module, dict], dict],
                  load_model: Callable[[dict], nn.Module], loggers: tuple = (),
-                 name: str = "incremental") -> None:
+                 name: str = "incremental", track_last: bool = True) -> None:
         cfg.validate()
+        # False: the last iteration (j = max_iterations) is not tracked on the increment
+        # references; only right where nothing reads its T_sur (TrackConverge cannot fire
+        # there and no D_incre follows), e.g. an ablation reported at its last iteration
+        self.track_last = track_last
         self.dir = pathlib.Path(run_dir)
         self.initial, self.train_ids, self.cfg = initial, torch.as_tensor(initial_train_ids), cfg
         self._train, self._track, self._evaluate = train, track, evaluate
@@ -254,7 +258,7 @@ class IncrementalLearner:
             iteration=j, latent_dim=n, increment_steps=inc_steps,
             dataset_steps=int(data.rows[torch.isin(data.rows.get("traj_id"), ids)].shape[0]),
             train={k: v for k, v in summary.items() if k != "history"})
-        if self.cfg.max_iterations > 0:
+        if self.cfg.max_iterations > 0 and (self.track_last or j < self.cfg.max_iterations):
             metrics = self._tracking(j, model)["metrics"]
             record.increment_T_sur, record.increment_tracking = float(metrics["T_sur"]), metrics
         record.evaluation = self._evaluate(model)

@@ -18,7 +18,8 @@ Stages (each resumable: rerun the same command after an interruption):
    the paper's TrackConverge applied to its chain, ``incremental_t0`` its T(0),
    ``incremental_all`` its last iteration, an ablation its last iteration), plus the
    ``replay`` and ``ppo`` reference rows, on the held-out references under the plain
-   protocol and the push sweep, and on the increment references (plain);
+   protocol and the push sweep; with ``track_increment_refs: all`` also on the increment
+   references (plain), which Algorithm 1 itself tracks only where it reads them;
 4. outputs in ``out_dir``: ``metrics.json``, ``table.md`` / ``table.csv`` (with 95 %
    bootstrap intervals), ``iterations.md`` / ``iterations.csv`` (every chain's every
    iteration: Table 2 at equal iteration counts), ``kstep.md`` / ``kstep.csv`` /
@@ -189,8 +190,19 @@ def chains_needed(cfg: DictConfig) -> list[str]:
     return [c for c in CHAINS if c in needed]
 
 
+def track_increment_refs(cfg: DictConfig) -> str:
+    """``needed``: the increment references are tracked only where Algorithm 1 reads the
+    result (D_incre, and TrackConverge on a chain a row selects from by it); ``all``: every
+    row and every iteration too (the tables' "increment refs" rows; about 10 min a seed)."""
+    mode = str(cfg.get("track_increment_refs", "all"))
+    if mode not in ("needed", "all"):
+        raise TkoopConfigError(f"track_increment_refs must be 'needed' or 'all', got {mode!r}")
+    return mode
+
+
 def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
     learners = {}
+    every = track_increment_refs(cfg) == "all"
     max_iterations = int(cfg.algorithm.max_iterations)
     stop = bool(cfg.algorithm.get("stop_at_convergence", False))
     for name in chains_needed(cfg):
@@ -214,7 +226,9 @@ def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
             runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
             track=runner.track_increment_refs, evaluate=runner.evaluate,
             save_model=lambda model, summary, m=chain.method: model_payload(m, model),
-            load_model=load_model, loggers=loggers_for(cfg, runs / name, name), name=name)
+            load_model=load_model, loggers=loggers_for(cfg, runs / name, name), name=name,
+            track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
+                                    "track_converge" for r in cfg.rows))
         if name != "incremental" and chain.iterate and "incremental" in learners:
             learner.bootstrap(learners["incremental"], iterations=1)
         start = time.perf_counter()
@@ -226,9 +240,9 @@ def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
 
 
 def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> dict:
-    """results[row] = {"eval": {protocol: metrics}, "increment": metrics, "example": ...,
-    "chain", "iteration"}; tracking is cached per (chain, iteration), so rows that select
-    the same model share it."""
+    """results[row] = {"eval": {protocol: metrics}, "increment": metrics (where tracked),
+    "example": ..., "chain", "iteration"}; tracking is cached per (chain, iteration), so
+    rows that select the same model share it."""
     results = {}
     for name in list(cfg.rows) + list(cfg.reference_rows):
         row = ROWS[name]
@@ -263,15 +277,16 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
                 out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
         if record and record.increment_tracking is not None:
             out["increment"] = record.increment_tracking
-        else:
+        elif track_increment_refs(cfg) == "all":
             out["increment"] = runner.track(model, suite.increment_refs, 0.0,
                                             controller)["metrics"]
         out["seconds"] = time.perf_counter() - start
         save_checkpoint(path, out)
         results[name] = {**out, "chain": row.chain, "iteration": j}
+        increment = f", increment refs {out['increment']['T_sur']:.1f}" \
+            if "increment" in out else ""
         print(f"stage tracking / {name} ({key}): T_sur held-out plain "
-              f"{out['eval']['0.0']['T_sur']:.1f}, increment refs "
-              f"{out['increment']['T_sur']:.1f} ({out['seconds']:.0f} s)")
+              f"{out['eval']['0.0']['T_sur']:.1f}{increment} ({out['seconds']:.0f} s)")
     return results
 
 
@@ -282,7 +297,8 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
     table = {row: {f"held-out, push {p}" if float(p) else "held-out, plain": m
                    for p, m in r["eval"].items()} for row, r in results.items()}
     for row, r in results.items():
-        table[row]["increment refs, plain"] = r["increment"]
+        if "increment" in r:
+            table[row]["increment refs, plain"] = r["increment"]
     write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
     epre = {row: HeldOutEvaluation.of(learners[r["chain"]].records[r["iteration"]]).E_pre
             for row, r in results.items() if r["chain"]}
@@ -297,7 +313,8 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
                "increment_windows": int(suite.increment_refs.shape[0]),
                "stage_seconds": stage_seconds, "rows": {}, "chains": {}}
     for row, r in results.items():
-        entry = {"label": LABELS[row], "tracking": r["eval"], "increment_tracking": r["increment"],
+        entry = {"label": LABELS[row], "tracking": r["eval"],
+                 "increment_tracking": r.get("increment"),
                  "tracking_seconds": r["seconds"]}
         if r["chain"]:
             record = learners[r["chain"]].records[r["iteration"]]

@@ -26,6 +26,9 @@ ks: [1, 3, 6, 9, 12, 15]     # Section 4.2
 eval_references: 512         # held out of R: evaluation only, never in D_incre
 increment_references: null   # null: all other references feed D_incre
 increment_offsets: [0, 150]  # each increment reference tracked from start 20 and 170
+track_increment_refs: needed # needed: the increment refs are tracked where Algorithm 1 reads
+                             # them (D_incre; TrackConverge on Ours' chain); all: every row
+                             # and every chain's last iteration too (about 10 min more a seed)
 eps_fail: null               # null: Table 4
 normalization: current       # current: each T(j) on D(j)'s state statistics (authors' code);
                              # initial: D(0)'s for every T(j) (a fixed MPC cost)
