@@ -156,6 +156,15 @@ def test_rough_terrain_follows_section_4_1() -> None:
     dist = mujoco.mj_ray(model, data, np.array([x, y, 1.0]), np.array([0, 0, -1.0]),
                          None, 1, -1, geomid)
     assert 1.0 - dist == pytest.approx(heights[row, col], abs=1e-6)
+    # a robot spawned at the edge of the spawn square and walking 20 s at 1 m/s (a PPO
+    # episode) stays on the field: the ray still hits the heightfield there
+    reach = robot.spawn_half_extent + 20.0
+    assert reach < cfg.half_extent - cfg.cell_size
+    dist = mujoco.mj_ray(model, data, np.array([reach, reach, 1.0]), np.array([0, 0, -1.0]),
+                         None, 1, -1, geomid)
+    assert dist > 0 and geomid[0] == floor
+    with pytest.raises(TkoopConfigError, match="spawn_half_extent"):
+        RoughTerrainConfig(half_extent=5.0, spawn_half_extent=5.0)
 
 
 def test_unknown_terrain() -> None:

@@ -27,11 +27,15 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--num-envs", type=int, default=256)
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--seed", type=int, default=12345, help="commands and start states")
+    parser.add_argument("--terrain", choices=("flat", "rough"), default=None,
+                        help="ground to evaluate on (default: the one the policy trained on)")
     args = parser.parse_args(argv)
     torch.set_num_threads(2)
     actor, blob = load_walking_policy(args.checkpoint)
     env_cfg = dict(blob["config"]["env"])
     env_cfg["max_episode_steps"] = args.steps + 1  # no time-out inside the evaluation
+    if args.terrain is not None:
+        env_cfg["terrain"] = args.terrain
     env = make_env(env_cfg, num_envs=args.num_envs, seed=args.seed, resample_interval_s=None)
     result = evaluate_walking(actor, env, steps=args.steps, seed=args.seed)
     env.close()

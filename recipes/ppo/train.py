@@ -33,7 +33,7 @@ from tqdm import tqdm
 
 from tkoop.policies import gaussian_kl, make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
-from tkoop.rl.ppo import adapt_learning_rate, make_env, nan_guard
+from tkoop.rl.ppo import adapt_learning_rate, load_walking_policy, make_env, nan_guard
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
@@ -78,6 +78,11 @@ def main(cfg: DictConfig) -> None:
         torch.set_rng_state(ckpt["torch_rng"])
         lr, iteration, history = ckpt["lr"], ckpt["iteration"], ckpt["history"]
         print(f"resumed {last} at iteration {iteration}")
+    elif cfg.get("init_from"):  # fine-tuning: the actor (and its observation statistics)
+        # of a trained policy; critic, optimiser and learning rate start fresh
+        source, _ = load_walking_policy(hydra.utils.to_absolute_path(cfg.init_from))
+        actor.load_state_dict(source.state_dict())
+        print(f"actor initialised from {cfg.init_from}")
 
     logger = None
     if cfg.logger.backend:

@@ -278,5 +278,9 @@ def load_robot(robot: RobotSpec | str, terrain: str = "flat", *, terrain_seed: i
         actuator_force_adr=np.array([sensor_adr[f"force_{n}"] for n in robot.joints]),
         base_contact_adr=int(sensor_adr["base_contact"]),
         spawn_half_extent=half_extent,
-        standing_qpos=_settled_standing_qpos(model, robot, qpos_adr),
+        # settled on flat ground whatever the terrain: the same standing posture on every
+        # ground (on rough ground it spawns with a clearance above the highest cell)
+        standing_qpos=_settled_standing_qpos(
+            model if terrain == "flat" else
+            build_spec(robot, "flat", model_path=model_path)[0].compile(), robot, qpos_adr),
     )

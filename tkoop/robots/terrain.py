@@ -27,7 +27,14 @@ class RoughTerrainConfig:
     height_max: float = 0.025
     height_step: float = 0.005  # minimum height variation
     cell_size: float = 0.1  # horizontal scale (IsaacLab)
-    half_extent: float = 10.0  # the field covers [-10, 10]^2 m
+    half_extent: float = 30.0  # the field covers [-30, 30]^2 m
+    spawn_half_extent: float = 8.0  # robots spawn in [-8, 8]^2 m: a 20 s PPO episode at
+    # 1 m/s (<= 20 m) never leaves the field (beyond it there is no ground)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.spawn_half_extent < self.half_extent:
+            raise TkoopConfigError(f"spawn_half_extent {self.spawn_half_extent} must lie in "
+                                   f"[0, half_extent = {self.half_extent})")
 
     def heights(self, seed: int) -> np.ndarray:
         """(rows, cols) cell heights [m], quantised to ``height_step``."""
@@ -62,4 +69,4 @@ def add_ground(spec: mujoco.MjSpec, terrain: str, seed: int = 0,
     hfield.userdata = ((heights - low) / span).ravel().tolist()
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
                             pos=[0.0, 0.0, low], friction=[1.0, 0.005, 0.0001])
-    return rough.half_extent - 1.0
+    return rough.spawn_half_extent

@@ -57,4 +57,6 @@ checkpoint:
   dir: runs/ppo/flat-go2
   interval: 10                 # iterations
   resume: true
+init_from: null                # a policy.pt to fine-tune from (its actor and observation
+                               # statistics; critic and optimiser start fresh); last.pt wins
 threads: 2                     # torch intra-op threads (the physics pool uses all cores)

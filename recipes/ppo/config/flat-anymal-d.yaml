@@ -1,0 +1,24 @@
+# PPO walking policy for Flat-ANYmal-D (Table 3). IsaacLab's ANYmal flat overrides
+# (shared/reference/locomotion.md 1): flat_orientation -5.0, torques -2.5e-5, entropy 0.005,
+# the base action scale 0.5. Departure: the paper's simulator drives ANYmal with an LSTM
+# actuator net; here the spec's PD (kp 80, kd 2, legged_gym's ANYmal-C gains) does, and
+# action_rate keeps Go2's weight on joint targets (-0.01 on actions / 0.25^2 scaled to 0.5).
+defaults:
+  - flat-go2
+  - _self_
+env:
+  robot: anymal_d
+  reward:
+    weights:
+      flat_orientation_l2: -5.0
+      dof_torques_l2: -2.5e-5
+      action_rate_l2: -0.04    # IsaacLab's -0.01 on actions / 0.5^2 on joint targets
+policy:
+  action_scale: 0.5            # IsaacLab base JointPositionActionCfg
+loss:
+  entropy_coeff: 0.005         # IsaacLab AnymalDFlatPPORunnerCfg
+logger:
+  group: ppo-flat-anymal-d
+  exp_name: ppo-flat-anymal-d
+checkpoint:
+  dir: runs/ppo/flat-anymal-d
