@@ -13,6 +13,8 @@ if "MENAGERIE_ROOT" not in os.environ and (_SHARED / "menagerie").is_dir():
 if "TKOOP_ANYMAL_D_URDF" not in os.environ and (_SHARED / "anybotics_anymal_d").is_dir():
     os.environ["TKOOP_ANYMAL_D_URDF"] = str(_SHARED / "anybotics_anymal_d")
 os.environ.setdefault("WANDB_MODE", "offline")
+if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless clips; read when mujoco is imported
 
 ALL_ROBOTS = ("go2", "a1", "anymal_d", "h1", "g1")
 

@@ -15,6 +15,8 @@ import sys
 
 import pytest
 
+from tkoop.render import load_clips
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TINY = ['datasets.overrides=["initial.num_trajectories=64","initial.num_envs=64",'
         '"initial.length=40","references.num_trajectories=12","references.num_envs=12",'
@@ -22,7 +24,7 @@ TINY = ['datasets.overrides=["initial.num_trajectories=64","initial.num_envs=64"
         "eval_references=4", "increment_offsets=[0,20]", "algorithm.max_iterations=2",
         "algorithm.latent_increment=10", "train.epochs=1", "model.latent_dim=40",
         "model.hidden=32", "model.nndm_hidden=32", "tracking.steps=60", "progress=false",
-        "threads=1"]
+        "threads=1", "clip.enabled=false"]
 OUTPUTS = ("metrics.json", "table.md", "table.csv", "kstep.md", "kstep.csv", "kstep.png",
            "tracking.png", "iterations.csv", "iterations.md")
 
@@ -53,9 +55,10 @@ def data_dir(tmp_path_factory) -> pathlib.Path:
 
 
 def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
-    run = _run(tmp_path, data_dir, "protocols=[0.0,1.0]")
+    run = _run(tmp_path, data_dir, "protocols=[0.0,1.0]", "clip.enabled=true",
+               "clip.width=64", "clip.height=48", "clip.stride=15")
     assert run.returncode == 0, run.stderr[-3000:]
-    for name in OUTPUTS:
+    for name in (*OUTPUTS, "tracking.mp4", "tracking_frame.png", "clip_states.pt"):
         assert (tmp_path / name).is_file(), name
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     rows, chains = metrics["rows"], metrics["chains"]
@@ -102,6 +105,15 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     assert "Ours w/o Data.I." in table and "held-out, push 1.0" in table
     assert "increment refs, plain" in table and "Ours, T(0) only" in table
     assert "iterations.md" in OUTPUTS
+    # the clip: Ours, the best baseline by plain T_sur, replay; plain and the strongest push
+    clips = load_clips(tmp_path)
+    best = max(("dkrl", "dkac", "dkuc", "nndm"),
+               key=lambda r: rows[r]["tracking"]["0.0"]["T_sur"])
+    assert [c.protocol for c in clips] == ["plain", "push 1 m/s"]
+    assert [r.label for r in clips[0].rows] == ["Ours", rows[best]["label"],
+                                                "replay (reference actions)"]
+    assert clips[0].num_references == 2 and clips[0].steps == 60
+    assert "stage_seconds" in metrics and "clip" in metrics["stage_seconds"]
     logs = list((tmp_path / "runs" / "incremental" / "logs").rglob("*.csv"))
     assert logs, "the CSV log of the incremental run is missing"
 

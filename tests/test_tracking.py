@@ -4,30 +4,10 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
 
-from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
+from _gait import gait_references as _references
+from tkoop.data.collect import add_reference_noise
 from tkoop.tracking import TrackingConfig, make_tracking_env, replay_controller, track
-
-
-class _Gait(torch.nn.Module):
-    def __init__(self, q0: torch.Tensor) -> None:
-        super().__init__()
-        self.q0 = q0
-
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        return self.q0 + 0.1 * torch.sin(3.0 * observation[:, 12:24].sum(-1, keepdim=True))
-
-
-def _references(noise: float, n: int = 4, length: int = 60):
-    env = make_tracking_env("go2", n, steps=length)
-    policy = TensorDictModule(_Gait(torch.as_tensor(env.spec.default_pose)),
-                              in_keys=["observation"], out_keys=["action"])
-    refs = collect_walking_trajectories(env, policy, n, length, exploration="deterministic",
-                                        progress=False)
-    refs.set("state_noisy", add_reference_noise(refs["state"], noise, seed=7))
-    env.close()
-    return refs
 
 
 def test_replay_from_the_exact_state_tracks_the_reference() -> None:

@@ -166,7 +166,9 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
     Returns ``metrics`` (summary with intervals, see :mod:`tkoop.metrics.tracking`, plus
     ``unstable_share`` and, for MPC controllers, ``qp_unconverged_share``), ``per_robot``,
     ``data`` [N, steps + 1] and ``valid`` (the D_incre rows), ``joint_pos`` and
-    ``ref_joint_pos`` [N, steps, J]."""
+    ``ref_joint_pos`` [N, steps, J], the clean reference's ``reference_mj_state``
+    [N, steps + 1] aligned with ``data``, and the ``scene`` (robot, terrain, terrain_seed,
+    control_dt) that :mod:`tkoop.render` needs to render the run."""
     cfg.validate()
     n, length = refs.batch_size
     if n != env.num_envs:
@@ -228,7 +230,10 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
                       command=refs["command"][:, cfg.start_index:cfg.start_index + 1].expand(
                           n, cfg.steps + 1, -1), batch_size=[n, cfg.steps + 1])
     return {"metrics": metrics, "per_robot": result.per_robot, "data": data, "valid": keep,
-            "joint_pos": measured.joint_pos, "ref_joint_pos": reference.joint_pos}
+            "joint_pos": measured.joint_pos, "ref_joint_pos": reference.joint_pos,
+            "reference_mj_state": refs["mj_state"][:, span.start - 1:span.stop],
+            "scene": {"robot": env.robot.spec.name, "terrain": env.terrain,
+                      "terrain_seed": env.cfg.terrain_seed, "control_dt": env.control_dt}}
 
 
 def make_tracking_env(robot: str, num_envs: int, terrain: str = "flat", steps: int = 200,

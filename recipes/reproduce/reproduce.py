@@ -53,6 +53,7 @@ from tkoop.reporting import (
 )
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
+from tkoop.render import clip_of, write_clip
 from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
@@ -135,7 +136,8 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
 
 
 # config keys that do not change any result: a resumed run may differ in these only
-FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "hydra")
+FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "hydra",
+             "clip", "track_increment_refs")
 
 
 def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
@@ -239,6 +241,20 @@ def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
     return learners
 
 
+def row_tracker(cfg: DictConfig, suite, learners: dict, name: str, j: int | None):
+    """(runner, model, controller) that track row ``name``: a chain's model T(j) (its MPC),
+    or the replay / ppo controller."""
+    row = ROWS[name]
+    chain = CHAINS.get(row.chain)
+    runner = runner_for(cfg, suite, chain.method if chain else "incremental")
+    if name == "replay":
+        return runner, None, replay_controller
+    if name == "ppo":
+        return runner, None, ppo_controller(load_walking_policy(
+            hydra.utils.to_absolute_path(cfg.policy))[0])
+    return runner, learners[row.chain].model(j), None
+
+
 def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> dict:
     """results[row] = {"eval": {protocol: metrics}, "increment": metrics (where tracked),
     "example": ..., "chain", "iteration"}; tracking is cached per (chain, iteration), so
@@ -253,16 +269,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
             results[name] = {**load_checkpoint(path), "chain": row.chain, "iteration": j}
             continue
         start = time.perf_counter()
-        chain = CHAINS.get(row.chain)
-        runner = runner_for(cfg, suite, chain.method if chain else "incremental")
-        model, controller = None, None
-        if name == "replay":
-            controller = replay_controller
-        elif name == "ppo":
-            controller = ppo_controller(load_walking_policy(
-                hydra.utils.to_absolute_path(cfg.policy))[0])
-        else:
-            model = learners[row.chain].model(j)
+        runner, model, controller = row_tracker(cfg, suite, learners, name, j)
         out = {"eval": {}}
         record = learners[row.chain].records[j] if row.chain else None
         evaluation = HeldOutEvaluation.of(record) if record else None
@@ -288,6 +295,47 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
         print(f"stage tracking / {name} ({key}): T_sur held-out plain "
               f"{out['eval']['0.0']['T_sur']:.1f}{increment} ({out['seconds']:.0f} s)")
     return results
+
+
+def clip_rows(cfg: DictConfig, results: dict) -> list[str]:
+    """``clip.rows`` with ``best_baseline`` resolved: the baseline (DKRL, DKAC, DKUC, NNDM)
+    with the highest held-out T_sur under the plain protocol."""
+    rows = []
+    for name in cfg.clip.rows:
+        if name == "best_baseline":
+            baselines = [r for r in ("dkrl", "dkac", "dkuc", "nndm") if r in results]
+            if not baselines:
+                continue
+            name = max(baselines, key=lambda r: results[r]["eval"]["0.0"]["T_sur"])
+        if name not in results:
+            raise TkoopConfigError(f"clip row {name!r} is not among the rows run "
+                                   f"({sorted(results)}); add it to rows or drop it from "
+                                   f"clip.rows")
+        if name not in rows:
+            rows.append(name)
+    return rows
+
+
+def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: pathlib.Path
+                ) -> dict:
+    """Tracks the first ``clip.references`` held-out references again with each clip row,
+    plain and under the strongest push, and renders them side by side (tkoop.render).
+    The plain protocol repeats the evaluation's trajectories; under pushes the kicks after
+    the first differ from the evaluation's (they are drawn for fewer robots)."""
+    k = int(cfg.clip.references)
+    refs = suite.eval_refs[:k]
+    clips = []
+    for push in sorted({0.0, max(float(p) for p in cfg.protocols)}):
+        tracked = {}
+        for name in clip_rows(cfg, results):
+            runner, model, controller = row_tracker(cfg, suite, learners, name,
+                                                    results[name]["iteration"])
+            tracked[LABELS[name]] = runner.track(model, refs, push, controller)
+        clips.append(clip_of(tracked, "plain" if push == 0 else f"push {push:g} m/s",
+                             suite.eps_fail, k))
+    loggers = loggers_for(cfg, out / "runs" / "clip", "clip") if cfg.wandb.enabled else ()
+    return write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
+                      stride=int(cfg.clip.stride), loggers=loggers, progress=bool(cfg.progress))
 
 
 def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, results: dict,
@@ -380,6 +428,12 @@ def main(cfg: DictConfig) -> None:
     start = time.perf_counter()
     results = run_tracking(cfg, suite, learners, runs)
     seconds["tracking"] = time.perf_counter() - start
+    if cfg.get("clip") and cfg.clip.enabled:
+        start = time.perf_counter()
+        clip = record_clip(cfg, suite, learners, results, out)
+        seconds["clip"] = time.perf_counter() - start
+        print(f"clip: {clip['video']} ({seconds['clip']:.0f} s, of which "
+              f"{clip['render_seconds']:.0f} s rendering)")
     write_outputs(cfg, out, suite, learners, results, seconds)
     for stage, s in seconds.items():
         print(f"stage {stage}: {s:.0f} s (this call)")

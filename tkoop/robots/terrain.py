@@ -55,9 +55,16 @@ def add_ground(spec: mujoco.MjSpec, terrain: str, seed: int = 0,
     if terrain not in TERRAINS:
         raise TkoopConfigError(f"unknown terrain {terrain!r}; choose one of {TERRAINS}")
     spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1])
+    # a checker of 0.5 m squares, so rendered clips show motion (visual only: no physics)
+    spec.add_texture(name="ground", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=64, height=64,
+                     rgb1=[0.42, 0.45, 0.48], rgb2=[0.30, 0.33, 0.36])
+    material = spec.add_material(name="ground", texrepeat=[2.0, 2.0], texuniform=True)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "ground"
     if terrain == "flat":
         spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
-                                size=[0, 0, 0.05], friction=[1.0, 0.005, 0.0001])
+                                size=[0, 0, 0.05], friction=[1.0, 0.005, 0.0001],
+                                material="ground")
         return 0.0
     rough = rough or RoughTerrainConfig()
     heights = rough.heights(seed)
@@ -68,5 +75,6 @@ def add_ground(spec: mujoco.MjSpec, terrain: str, seed: int = 0,
     # z = min(h), the surface lies at z = h exactly.
     hfield.userdata = ((heights - low) / span).ravel().tolist()
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
-                            pos=[0.0, 0.0, low], friction=[1.0, 0.005, 0.0001])
+                            pos=[0.0, 0.0, low], friction=[1.0, 0.005, 0.0001],
+                            material="ground")
     return rough.spawn_half_extent

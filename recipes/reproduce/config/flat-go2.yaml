@@ -79,6 +79,13 @@ control:
   nndm_candidates: 32        # random shooting (Nagabandi et al.)
   nndm_horizon: 8
   nndm_iterations: 1
+clip:                        # tracking.mp4 (+ tracking_frame.png, clip_states.pt) next to
+  enabled: true              # the tables: the first held-out references, plain and under
+  rows: [incremental, best_baseline, replay]  # the strongest push, rows side by side
+  references: 2              # (best_baseline: the baseline with the highest plain T_sur)
+  width: 320                 # pixels per row panel
+  height: 240
+  stride: 2                  # every 2nd state: 25 frames/s, played in real time
 wandb:
   enabled: false             # true: one run per (suite, method, seed), grouped per suite
   project: tkoop
