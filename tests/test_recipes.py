@@ -12,6 +12,7 @@ import torch
 
 from tkoop.data import TrajectoryDataset
 from tkoop.methods import load_model
+from tkoop.render import load_clips
 from tkoop.rl import load_checkpoint
 from tkoop.robots import get_robot_spec
 
@@ -81,7 +82,8 @@ def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
                   f"models={models}", f"policy={pipeline}/ppo/policy.pt", f"out_dir={out}",
                   "num_references=3", "protocols=[0.0,2.0]", "tracking.steps=12",
                   "tracking.start_index=2", "tracking.horizon=4", "tracking.push_interval_s=0.1",
-                  "nndm.horizon=3", "nndm.num_candidates=8", f"hydra.run.dir={out}/hydra")
+                  "nndm.horizon=3", "nndm.num_candidates=8", "clip.width=64", "clip.height=48",
+                  "clip.stride=6", f"hydra.run.dir={out}/hydra")
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert set(summary) >= {"incremental", "dkrl", "dkac", "dkuc", "nndm", "replay", "ppo"}
     metrics = json.loads((out / "metrics.json").read_text())["rows"]
@@ -90,5 +92,13 @@ def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
             assert m["T_sur_ci"][0] <= m["T_sur"] <= m["T_sur_ci"][1]
             assert m["E_JrPE_ci"][0] <= m["E_JrPE"] <= m["E_JrPE_ci"][1]
     assert set(metrics["ppo"]) == {"0.0", "2.0"}
-    for name in ("table.md", "table.csv", "tracking.png"):
+    for name in ("table.md", "table.csv", "tracking.png", "tracking.mp4", "tracking_frame.png"):
         assert (out / name).is_file()
+    # the clip holds the evaluation's own first robots; render.py replays it without a sim
+    clips = load_clips(out)
+    assert [c.protocol for c in clips] == ["plain", "push 2 m/s"]
+    assert clips[0].rows[-1].label == "replay (reference actions)" and len(clips[0].rows) == 3
+    rendered = json.loads(_run("tracking/render.py", f"run={out}", "width=32", "height=24",
+                               "stride=12", f"out={out}/again.mp4").strip().splitlines()[-1])
+    assert rendered["clips"] == 2 and (out / "again.mp4").is_file()
+    assert (out / "again_frame.png").is_file()

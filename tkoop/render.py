@@ -100,6 +100,32 @@ def clip_of(tracked: dict[str, dict], protocol: str, eps_fail: float, k: int
                         rows=[clip_row(label, out, k) for label, out in tracked.items()])
 
 
+def resolve_clip_rows(wanted: list[str], plain_T_sur: dict[str, float],
+                      baselines: tuple[str, ...] = ("dkrl", "dkac", "dkuc", "nndm")
+                      ) -> list[str]:
+    """The rows of a clip: ``wanted`` with ``best_baseline`` replaced by the baseline with
+    the highest plain-protocol T_sur among those run (``plain_T_sur``: row -> T_sur).
+
+    >>> resolve_clip_rows(["incremental", "best_baseline", "replay"],
+    ...                   {"incremental": 190.0, "dkuc": 150.0, "nndm": 160.0, "replay": 180.0})
+    ['incremental', 'nndm', 'replay']
+    """
+    rows = []
+    for name in wanted:
+        if name == "best_baseline":
+            ran = [b for b in baselines if b in plain_T_sur]
+            if not ran:
+                continue
+            name = max(ran, key=lambda b: plain_T_sur[b])
+        if name not in plain_T_sur:
+            raise TkoopConfigError(f"clip row {name!r} is not among the rows run "
+                                   f"({sorted(plain_T_sur)}): add it to the rows or drop it "
+                                   f"from clip.rows")
+        if name not in rows:
+            rows.append(name)
+    return rows
+
+
 def save_clips(path: str | os.PathLike, clips: list[TrackingClip]) -> None:
     for clip in clips:
         clip.validate()

@@ -53,7 +53,7 @@ from tkoop.reporting import (
 )
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
-from tkoop.render import clip_of, write_clip
+from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
@@ -297,25 +297,6 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
     return results
 
 
-def clip_rows(cfg: DictConfig, results: dict) -> list[str]:
-    """``clip.rows`` with ``best_baseline`` resolved: the baseline (DKRL, DKAC, DKUC, NNDM)
-    with the highest held-out T_sur under the plain protocol."""
-    rows = []
-    for name in cfg.clip.rows:
-        if name == "best_baseline":
-            baselines = [r for r in ("dkrl", "dkac", "dkuc", "nndm") if r in results]
-            if not baselines:
-                continue
-            name = max(baselines, key=lambda r: results[r]["eval"]["0.0"]["T_sur"])
-        if name not in results:
-            raise TkoopConfigError(f"clip row {name!r} is not among the rows run "
-                                   f"({sorted(results)}); add it to rows or drop it from "
-                                   f"clip.rows")
-        if name not in rows:
-            rows.append(name)
-    return rows
-
-
 def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: pathlib.Path
                 ) -> dict:
     """Tracks the first ``clip.references`` held-out references again with each clip row,
@@ -324,10 +305,11 @@ def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: path
     the first differ from the evaluation's (they are drawn for fewer robots)."""
     k = int(cfg.clip.references)
     refs = suite.eval_refs[:k]
+    plain = {name: r["eval"]["0.0"]["T_sur"] for name, r in results.items()}
     clips = []
     for push in sorted({0.0, max(float(p) for p in cfg.protocols)}):
         tracked = {}
-        for name in clip_rows(cfg, results):
+        for name in resolve_clip_rows(list(cfg.clip.rows), plain):
             runner, model, controller = row_tracker(cfg, suite, learners, name,
                                                     results[name]["iteration"])
             tracked[LABELS[name]] = runner.track(model, refs, push, controller)

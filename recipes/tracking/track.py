@@ -5,7 +5,9 @@
 
 Writes ``table.md``, ``table.csv``, ``tracking.png`` and ``metrics.json`` to ``out_dir``:
 for every row (methods, then the reference rows ``replay`` and ``ppo``) and every push size,
-the seven tracking errors of Appendix E.4 and T_sur.
+the seven tracking errors of Appendix E.4 and T_sur; and, unless ``clip.enabled=false``,
+``tracking.mp4`` (``tracking_frame.png``, ``clip_states.pt``): the first references' robots
+of ``clip.rows`` side by side, plain and under the strongest push (tkoop.render).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from omegaconf import DictConfig
 
 from tkoop.data import TrajectoryDataset
 from tkoop.methods import load_model
+from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.reporting import plot_joint_tracking, write_tracking_table
 from tkoop.rl import load_checkpoint
 from tkoop.rl.ppo import load_walking_policy
@@ -64,6 +67,9 @@ def main(cfg: DictConfig) -> None:
     models_dir = pathlib.Path(hydra.utils.to_absolute_path(cfg.models))
     results: dict = {}
     example: dict = {}
+    clip_protocols = sorted({0.0, max(float(p) for p in cfg.protocols)})
+    clip_k = min(int(cfg.clip.references), len(ids)) if cfg.clip.enabled else 0
+    clip_tracks: dict = {p: {} for p in clip_protocols}  # push -> row -> first robots
     for row in list(cfg.methods) + list(cfg.reference_rows):
         for push in cfg.protocols:
             start = time.perf_counter()
@@ -78,13 +84,25 @@ def main(cfg: DictConfig) -> None:
             results.setdefault(row, {})[str(push)] = metrics
             if float(push) == 0.0:
                 example[row] = (out_row["joint_pos"][0], out_row["ref_joint_pos"][0])
+            if clip_k and float(push) in clip_tracks:  # the clip shows these very robots
+                clip_tracks[float(push)][row] = out_row
             print(f"{row:12s} push {push}: T_sur {metrics['T_sur']:.1f}, E_JrPE "
                   f"{metrics['E_JrPE']:.4f} ({metrics['seconds']:.0f} s)")
     write_outputs(results, example, out, f"{cfg.suite} ({cfg.scale} scale, {len(ids)} refs)",
                   eps_fail)
+    clip = {}
+    if clip_k:
+        rows = resolve_clip_rows(list(cfg.clip.rows),
+                                 {r: v["0.0"]["T_sur"] for r, v in results.items() if "0.0" in v})
+        clips = [clip_of({LABELS[r]: clip_tracks[p][r] for r in rows},
+                         "plain" if p == 0 else f"push {p:g} m/s", eps_fail, clip_k)
+                 for p in clip_protocols]
+        clip = write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
+                          stride=int(cfg.clip.stride))
+        print(f"clip: {clip['video']} ({clip['render_seconds']:.0f} s rendering)")
     (out / "metrics.json").write_text(json.dumps({"suite": cfg.suite, "scale": cfg.scale,
                                                   "eps_fail": eps_fail, "references": len(ids),
-                                                  "rows": results}, indent=1))
+                                                  "rows": results, "clip": clip}, indent=1))
     print(json.dumps({"out_dir": str(out), **{r: v["0.0"]["T_sur"] for r, v in results.items()
                                                if "0.0" in v}}))
 

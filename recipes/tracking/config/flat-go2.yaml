@@ -29,4 +29,11 @@ nndm:
   horizon: 8
   iterations: 1              # random shooting (Nagabandi et al.)
 eps_fail: null               # null: Table 4 (0.16 for Flat-Go2)
+clip:                        # tracking.mp4: the first references of these rows, side by
+  enabled: true              # side, plain and under the strongest push
+  rows: [incremental, best_baseline, replay]  # best_baseline: highest plain T_sur
+  references: 2
+  width: 320                 # pixels per row panel
+  height: 240
+  stride: 2                  # every 2nd state: 25 frames/s, real time
 threads: 2

@@ -1,0 +1,45 @@
+"""Renders a saved tracking clip again, without re-simulating: the saved MuJoCo states are
+replayed (``clip_states.pt``, written by the reproduction and the tracking recipe).
+
+    python recipes/tracking/render.py run=results/flat-go2/cpu/seed0
+    python recipes/tracking/render.py run=results/flat-go2/cpu/seed0 width=640 height=480 \\
+        out=/tmp/big.mp4 references=1
+
+Writes ``out`` (default: ``<run>/tracking.mp4``, or ``.gif`` without imageio-ffmpeg) and a
+middle frame beside it as ``<stem>_frame.png``; prints one JSON line.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import time
+
+import hydra
+from omegaconf import DictConfig
+from PIL import Image
+
+from tkoop.render import load_clips, render_clips
+
+
+@hydra.main(config_path="config", config_name="render", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    if not cfg.run:
+        raise SystemExit("give the run folder (or its clip_states.pt): run=<path>")
+    run = pathlib.Path(hydra.utils.to_absolute_path(cfg.run))
+    clips = load_clips(run)
+    folder = run if run.is_dir() else run.parent
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out)) if cfg.out else \
+        folder / "tracking.mp4"
+    start = time.perf_counter()
+    video, frame = render_clips(clips, out, width=int(cfg.width), height=int(cfg.height),
+                                stride=int(cfg.stride), references=cfg.references,
+                                progress=bool(cfg.progress))
+    Image.fromarray(frame).save(video.with_name(video.stem + "_frame.png"))
+    print(json.dumps({"video": str(video), "clips": len(clips),
+                      "rows": [r.label for r in clips[0].rows],
+                      "seconds": round(time.perf_counter() - start, 1)}))
+
+
+if __name__ == "__main__":
+    main()
