@@ -1,0 +1,51 @@
+"""Every suite's configs (PPO, datasets, reproduction) load, agree with each other, and carry
+the paper's per-suite values (Tables 3-5), checked against numbers typed from the paper."""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from tkoop.robots import get_robot_spec, load_robot
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# suite: (robot, terrain, eps_fail [Table 4], n(0), NNDM hidden, l_D(0) [Table 5], n', m')
+PAPER = {
+    "flat-go2": ("go2", "flat", 0.16, 384, 256, 100, 35, 12),
+    "flat-a1": ("a1", "flat", 0.16, 384, 256, 100, 35, 12),
+    "flat-anymal-d": ("anymal_d", "flat", 0.18, 512, 512, 100, 35, 12),
+    "rough-go2": ("go2", "rough", 0.12, 535, 512, 200, 35, 12),
+}
+
+
+def _compose(recipe: str, name: str):
+    with initialize_config_dir(config_dir=str(ROOT / "recipes" / recipe / "config"),
+                               version_base="1.3"):
+        return compose(config_name=name)
+
+
+@pytest.mark.parametrize("suite", list(PAPER))
+def test_suite_configs_carry_the_papers_values(suite: str) -> None:
+    robot, terrain, eps_fail, n0, nndm_hidden, length, state_dim, action_dim = PAPER[suite]
+    ppo, data = _compose("ppo", suite), _compose("datasets", suite)
+    cfg = _compose("reproduce", suite)
+    # one policy per suite, trained on the suite's robot and ground, feeds both recipes
+    policy = f"checkpoints/ppo/{suite}/policy.pt"
+    assert cfg.policy == data.policy == policy and cfg.suite == data.suite == suite
+    assert ppo.checkpoint.dir == f"runs/ppo/{suite}"
+    assert (ppo.env.robot, ppo.env.terrain) == (robot, terrain)
+    assert cfg.datasets.config_name == suite
+    assert data.initial.length == length and data.references.length == 500
+    # the reproduction's eps_fail (null: the spec's Table 4 value), n(0), H, NNDM width
+    assert cfg.eps_fail is None and get_robot_spec(robot).failure_threshold(terrain) == eps_fail
+    assert cfg.model.latent_dim == n0 and cfg.model.nndm_hidden == nndm_hidden
+    assert cfg.tracking.horizon == 16 and cfg.algorithm.latent_increment == 100
+    assert cfg.model.hidden == 256 and cfg.model.blocks == 3
+    # D(0) at Flat-Go2's CPU size in rows (4096 x 100)
+    assert data.initial.num_trajectories * data.initial.length == 4096 * 100
+    model = load_robot(robot, terrain)
+    spec = get_robot_spec(robot)
+    assert spec.state_layout.dim == state_dim and model.model.nu == action_dim
