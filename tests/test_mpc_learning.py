@@ -1,0 +1,153 @@
+"""Learning through the MPC (tkoop.control.learning): gradients of the imitation loss against
+float64 central differences and against cvxpylayers, and recovery of a known cost."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from tkoop import TkoopConfigError
+from tkoop.control import solve_mpc
+from tkoop.control.learning import LearnedMPCCost, MPCImitationLoss, demonstrations
+from tkoop.models import KoopmanModel
+
+N_STATE, M, H = 3, 2, 4
+
+
+def _model(seed: int = 0) -> KoopmanModel:
+    """A small float64 Koopman model with stable, well-actuated operators."""
+    torch.manual_seed(seed)
+    model = KoopmanModel(N_STATE, M, latent_dim=5, hidden=8, blocks=1).double()
+    with torch.no_grad():
+        q, _ = torch.linalg.qr(torch.randn(5, 5, dtype=torch.float64))
+        model.A.weight.copy_(0.9 * q)
+        model.B.weight.copy_(0.5 * torch.randn(5, M, dtype=torch.float64))
+    return model
+
+
+def _batch(model: KoopmanModel, k: int = 16, seed: int = 1) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(k, N_STATE, generator=g, dtype=torch.float64)
+    return dict(state=x, reference=torch.randn(k, H, N_STATE, generator=g, dtype=torch.float64),
+                action=0.3 * torch.randn(k, M, generator=g, dtype=torch.float64),
+                action_prev=0.3 * torch.randn(k, M, generator=g, dtype=torch.float64),
+                action_low=-0.6 * torch.ones(k, M, dtype=torch.float64),
+                action_high=0.6 * torch.ones(k, M, dtype=torch.float64))
+
+
+def _loss(model, cost) -> MPCImitationLoss:
+    return MPCImitationLoss(model, cost, H, action_scale=torch.full((M,), 0.3),
+                            u_min=-torch.ones(M), u_max=torch.ones(M))
+
+
+def _td(batch: dict):
+    from tensordict import TensorDict
+
+    return TensorDict(batch, batch_size=[batch["state"].shape[0]])
+
+
+def test_cost_gradients_match_central_differences() -> None:
+    model = _model()
+    cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=0.02, fix_scale=False)
+    with torch.no_grad():
+        cost.log_q.copy_(torch.tensor([0.3, -0.2, 0.1], dtype=torch.float64))
+    loss = _loss(model, cost)
+    td = _td(_batch(model))
+    value = loss(td)["loss_imitation"]
+    value.backward()
+    params = [cost.log_q, cost.log_r, cost.log_s]
+    grads = [p.grad.clone() for p in params]
+    assert all(g.abs().max() > 1e-6 for g in grads)  # every weight matters here
+    eps = 1e-6
+    for p, g in zip(params, grads):
+        flat = p.data.view(-1)
+        for i in range(flat.numel()):
+            old = float(flat[i])
+            flat[i] = old + eps
+            up = float(loss(td)["loss_imitation"])
+            flat[i] = old - eps
+            down = float(loss(td)["loss_imitation"])
+            flat[i] = old
+            assert (up - down) / (2 * eps) == pytest.approx(float(g.view(-1)[i]), rel=1e-5,
+                                                            abs=1e-9)
+
+
+def test_model_gradients_match_central_differences() -> None:
+    model = _model()
+    loss = _loss(model, LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=0.02))
+    td = _td(_batch(model))
+    loss(td)["loss_imitation"].backward()
+    for weight, index in ((model.A.weight, (1, 3)), (model.B.weight, (4, 1)),
+                          (model.lift_net.initial.weight, (2, 0))):
+        old = float(weight.data[index])
+        weight.data[index] = old + 1e-6
+        up = float(loss(td)["loss_imitation"])
+        weight.data[index] = old - 1e-6
+        down = float(loss(td)["loss_imitation"])
+        weight.data[index] = old
+        assert (up - down) / 2e-6 == pytest.approx(float(weight.grad[index]), rel=1e-4,
+                                                   abs=1e-9)
+
+
+def test_torch_backend_gradients_agree_with_cvxpylayers() -> None:
+    model = _model()
+    cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=0.02, fix_scale=False)
+    batch = _batch(model, k=4)
+    batch["action_low"] = -torch.ones(4, M, dtype=torch.float64)  # = the shared box,
+    batch["action_high"] = torch.ones(4, M, dtype=torch.float64)  # which cvxpylayers takes
+    torch_u0 = _loss(model, cost).first_actions(_td(batch))
+    upstream = torch.randn(torch_u0.shape, generator=torch.Generator().manual_seed(3),
+                           dtype=torch.float64)
+    grads_torch = torch.autograd.grad((torch_u0 * upstream).sum(),
+                                      [cost.log_q, cost.log_r, cost.log_s])
+    # the same first actions and gradients through the cvxpy definition (SCS, eps 1e-10)
+    A, B = (w.detach() for w in model.operators())
+    z0 = model.encode(batch["state"]).detach()
+    ref = model.normalizer.normalize(batch["reference"])
+    w = cost.weights()
+    U = solve_mpc(A, B, z0, ref, w["Q"], w["R"], w["Q"], -torch.ones(M, dtype=torch.float64),
+                  torch.ones(M, dtype=torch.float64), backend="cvxpylayers", S=w["S"],
+                  u_prev=batch["action_prev"])
+    torch.testing.assert_close(U[:, 0], torch_u0.detach(), rtol=1e-5, atol=1e-6)
+    grads_cvx = torch.autograd.grad((U[:, 0] * upstream).sum(),
+                                    [cost.log_q, cost.log_r, cost.log_s])
+    for got, want in zip(grads_torch, grads_cvx):
+        torch.testing.assert_close(got, want, rtol=1e-3, atol=1e-5)
+
+
+def test_fitting_recovers_the_cost_that_made_the_demonstrations() -> None:
+    model = _model()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    true = LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=1e-4)
+    with torch.no_grad():
+        true.log_q.copy_(torch.tensor([4.0, 1.0, 0.25], dtype=torch.float64).log())
+    batch = _batch(model, k=64, seed=5)
+    batch["action"] = _loss(model, true).first_actions(_td(batch)).detach()  # demonstrations
+    cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=1e-3, S=1e-4)
+    loss = _loss(model, cost)
+    optim = torch.optim.Adam(cost.parameters(), lr=0.1)
+    first = float(loss(_td(batch))["loss_imitation"])
+    for _ in range(150):
+        optim.zero_grad()
+        value = loss(_td(batch))["loss_imitation"]
+        value.backward()
+        optim.step()
+    assert float(value) < 1e-3 * first
+    got, want = cost.weights(), true.weights()
+    torch.testing.assert_close(got["Q"], want["Q"], rtol=0.1, atol=0.0)
+    torch.testing.assert_close(got["R"], want["R"], rtol=0.1, atol=0.0)
+
+
+def test_demonstrations_from_references_and_bad_input() -> None:
+    from tensordict import TensorDict
+
+    x = torch.arange(2 * 10 * N_STATE, dtype=torch.float64).reshape(2, 10, N_STATE)
+    u = torch.arange(2 * 10 * M, dtype=torch.float64).reshape(2, 10, M)
+    demos = demonstrations(TensorDict(state=x, action=u, batch_size=[2, 10]), horizon=3)
+    assert len(demos) == 2 * 6  # steps 1..6 have 3 states after them in 10
+    assert torch.equal(demos.state[7], x[1, 2]) and torch.equal(demos.action_prev[7], u[1, 1])
+    assert torch.equal(demos.reference[7], x[1, 3:6])
+    assert torch.equal(demos.action_low[7], u[1].amin(0))
+    with pytest.raises(TkoopConfigError, match="positive"):
+        LearnedMPCCost(N_STATE, M, R=0.0)

@@ -1,0 +1,158 @@
+"""Learning through the MPC: cost weights, and the model, fit so the MPC imitates demos.
+
+The references R and D(0) were produced by the walking policy, so a reference's recorded
+action u*_i at its state x*_i is a demonstration. With the MPC's first action
+u_0(x, x*_{1..H}; Q, R, S, A, B, g) (Eq. 5 on the model's normalised states, plus the
+smoothing term with u_{-1} = u*_{i-1}), the imitation loss over demonstration steps i is
+
+.. math::
+
+    L_{imit} = \\frac{1}{N m} \\sum_i \\Big\\| \\frac{u_0(x^*_i, x^*_{i+1..i+H}) - u^*_i}
+    {\\sigma_u} \\Big\\|_2^2
+
+(sigma_u: the demonstrations' action spread per joint). Its gradient flows through the box
+QP's implicit differentiation (:mod:`tkoop.control.diff`) and the condensation (plain
+torch) into
+
+- the cost, :class:`LearnedMPCCost`: Q = diag(exp(theta_q)) over the n' normalised state
+  dimensions (F = Q, the paper's terminal weight), R = exp(theta_r) I_m and
+  S = exp(theta_s) I_m, positive by construction;
+- the model (control-aware fine-tuning): A, B and optionally the encoder g.
+
+The argmin of Eq. 5 is unchanged when Q, R and S are scaled together, so only their ratios
+are identifiable; :class:`LearnedMPCCost` keeps the mean of theta_q at its start value
+(``fix_scale``) so the problem has one solution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+from torchrl.objectives import LossModule
+
+from tkoop.control.mpc import LinearMPC
+from tkoop.errors import TkoopConfigError, TkoopDataError
+from tkoop.models import KoopmanModel
+
+
+class LearnedMPCCost(nn.Module):
+    """Positive diagonal weights of Eq. 5 and of the smoothing term, as parameters."""
+
+    def __init__(self, state_dim: int, action_dim: int, *, Q: float = 1.0, R: float = 1e-3,
+                 S: float = 1e-4, fix_scale: bool = True) -> None:
+        super().__init__()
+        if min(Q, R, S) <= 0:
+            raise TkoopConfigError(f"the starting weights must be positive (log-parametrised),"
+                                   f" got Q {Q}, R {R}, S {S}")
+        self.log_q = nn.Parameter(torch.full((state_dim,), float(Q)).log().double())
+        self.log_r = nn.Parameter(torch.tensor(float(R)).log().double())
+        self.log_s = nn.Parameter(torch.tensor(float(S)).log().double())
+        self.fix_scale = fix_scale
+        self.register_buffer("log_q_mean", self.log_q.detach().mean().clone())
+        self.state_dim, self.action_dim = state_dim, action_dim
+
+    def weights(self) -> dict[str, torch.Tensor]:
+        """Q (n',), R (m,), S (m,) float64 diagonals; F = Q."""
+        log_q = self.log_q
+        if self.fix_scale:  # mean(log Q) pinned: only the ratios of the weights move
+            log_q = log_q - log_q.mean() + self.log_q_mean
+            shift = self.log_q.mean() - self.log_q_mean
+            log_r, log_s = self.log_r - shift, self.log_s - shift
+        else:
+            log_r, log_s = self.log_r, self.log_s
+        m = self.action_dim
+        return {"Q": log_q.exp(), "R": log_r.exp().expand(m), "S": log_s.exp().expand(m)}
+
+    def as_config(self) -> dict[str, list[float] | float]:
+        """The learned weights as plain numbers (for a config or a JSON record)."""
+        w = {k: v.detach() for k, v in self.weights().items()}
+        return {"Q": w["Q"].tolist(), "R": float(w["R"][0]), "S": float(w["S"][0])}
+
+
+@dataclass
+class Demonstrations:
+    """Demonstration steps from references [N, L] (physical units)."""
+
+    state: torch.Tensor  # (K, n') x*_i
+    reference: torch.Tensor  # (K, H, n') x*_{i+1..i+H}
+    action: torch.Tensor  # (K, m) u*_i
+    action_prev: torch.Tensor  # (K, m) u*_{i-1}
+    action_low: torch.Tensor  # (K, m) the reference's own action range (the MPC box)
+    action_high: torch.Tensor
+
+    def __len__(self) -> int:
+        return self.state.shape[0]
+
+    def batch(self, index: torch.Tensor) -> TensorDict:
+        return TensorDict({k: getattr(self, k)[index] for k in (
+            "state", "reference", "action", "action_prev", "action_low", "action_high")},
+            batch_size=[len(index)])
+
+
+def demonstrations(refs: TensorDictBase, horizon: int, start: int = 1,
+                   stop: int | None = None, state_key: str = "state") -> Demonstrations:
+    """Every step i in [start, stop) of every reference in ``refs`` [N, L] (keys ``state``,
+    ``action``) that has H states after it: (x*_i, x*_{i+1..i+H}, u*_i, u*_{i-1})."""
+    x, u = refs[state_key], refs["action"]
+    n, length = x.shape[:2]
+    stop = length - horizon if stop is None else min(stop, length - horizon)
+    if start < 1 or stop <= start:
+        raise TkoopDataError(f"references of {length} steps give no demonstration step in "
+                             f"[{start}, {stop}) with {horizon} steps after it")
+    steps = torch.arange(start, stop)
+    window = steps[:, None] + torch.arange(1, horizon + 1)[None]  # (T, H)
+    flat = lambda t: t.reshape(-1, *t.shape[2:])
+    low = u.amin(1, keepdim=True).expand(n, len(steps), -1)
+    high = u.amax(1, keepdim=True).expand(n, len(steps), -1)
+    return Demonstrations(state=flat(x[:, steps]), reference=flat(x[:, window]),
+                          action=flat(u[:, steps]), action_prev=flat(u[:, steps - 1]),
+                          action_low=flat(low), action_high=flat(high))
+
+
+class MPCImitationLoss(LossModule):
+    """L_imit of the module doc for a :class:`~tkoop.models.KoopmanModel` and a
+    :class:`LearnedMPCCost`. Reads ``state``, ``reference``, ``action``, ``action_prev``,
+    ``action_low``, ``action_high`` (physical units) and returns ``loss_imitation`` and the
+    mean absolute first-action error ``action_error`` [rad]. The MPC is rebuilt on every
+    call, so gradients reach the cost and, unless frozen, A, B and the encoder."""
+
+    def __init__(self, model: KoopmanModel, cost: LearnedMPCCost, horizon: int,
+                 action_scale: torch.Tensor, u_min: torch.Tensor, u_max: torch.Tensor) -> None:
+        super().__init__()
+        if cost.state_dim != model.state_dim or cost.action_dim != model.action_dim:
+            raise TkoopConfigError(f"the cost is for ({cost.state_dim}, {cost.action_dim}), "
+                                   f"the model for ({model.state_dim}, {model.action_dim})")
+        self.model, self.cost, self.horizon = model, cost, horizon
+        self.register_buffer("action_scale", torch.as_tensor(action_scale).double()
+                             .clamp_min(1e-6))
+        self.register_buffer("u_min", torch.as_tensor(u_min).double())
+        self.register_buffer("u_max", torch.as_tensor(u_max).double())
+
+    def first_actions(self, td: TensorDictBase) -> torch.Tensor:
+        """u_0 (B, m) of the MPC at the batch's states, differentiable."""
+        m = self.model
+        x = td["state"]
+        if not torch.isfinite(x).all():
+            raise TkoopDataError("demonstration states hold NaN or inf")
+        z0 = m.encode_normalized(m.normalizer.normalize(x)).double()
+        ref = m.normalizer.normalize(td["reference"][:, :self.horizon]).double()
+        A, B = m.operators()
+        w = self.cost.weights()
+        mpc = LinearMPC(A.double(), B.double(), m.state_dim, self.horizon, w["Q"], w["R"],
+                        w["Q"], self.u_min, self.u_max, S=w["S"])
+        lo = torch.maximum(td["action_low"].double(), self.u_min)
+        hi = torch.maximum(torch.minimum(td["action_high"].double(), self.u_max), lo)
+        return mpc.solve(z0, ref, u_min=lo, u_max=hi, u_prev=td["action_prev"].double())[:, 0]
+
+    def forward(self, td: TensorDictBase) -> TensorDict:
+        u0 = self.first_actions(td)
+        err = (u0 - td["action"].double()) / self.action_scale
+        return TensorDict({"loss_imitation": err.pow(2).mean(),
+                           "action_error": (u0 - td["action"].double()).abs().mean().detach()},
+                          batch_size=[])
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
