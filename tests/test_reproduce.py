@@ -16,6 +16,7 @@ import sys
 import pytest
 
 from tkoop.render import load_clips
+from tkoop.rl import load_checkpoint
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TINY = ['datasets.overrides=["initial.num_trajectories=64","initial.num_envs=64",'
@@ -187,3 +188,33 @@ def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
     rows = metrics["rows"]
     assert list(rows) == ["incremental"] and list(rows["incremental"]["tracking"]) == ["0.0"]
     assert metrics["chains"]["incremental"]["latent_dims"] == [40, 50]
+
+
+def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "rows=[incremental,incremental_learned_cost,"
+               "incremental_control_aware]", "reference_rows=[]", "protocols=[0.0]",
+               "mpc_learning.steps=12", "mpc_learning.batch_size=4096",
+               "mpc_learning.lr_model=1e-3", "mpc_learning.demo_stride=8")
+    assert run.returncode == 0, run.stderr[-3000:]
+    rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
+    assert rows["incremental_learned_cost"]["label"] == "Ours + learned cost"
+    j = rows["incremental"]["selected_iteration"]
+    for tuning in ("learned_cost", "control_aware"):
+        row = rows[f"incremental_{tuning}"]
+        assert row["selected_iteration"] == j and set(row["E_pre"]) == set(
+            rows["incremental"]["E_pre"])
+        payload = load_checkpoint(tmp_path / "runs" / "mpc_learning" /
+                                  f"{tuning}-incremental-T{j}.pt")
+        history = payload["history"]
+        # the whole demonstration set in every step: the imitation loss must fall
+        assert history[-1]["loss_imitation"] < history[0]["loss_imitation"]
+        assert (history[-1]["loss_kstep"] is None) == (tuning == "learned_cost")
+    learned = load_checkpoint(tmp_path / "runs" / "mpc_learning" /
+                              f"learned_cost-incremental-T{j}.pt")["control"]
+    assert len(learned["Q"]) == 35 and learned["S"] > 0  # a diagonal over n', smoothing on
+    fixed = load_checkpoint(tmp_path / "runs" / "mpc_learning" /
+                            f"control_aware-incremental-T{j}.pt")["control"]
+    assert fixed["Q"] == 1.0 and fixed["S"] == 0.0  # the config's weights, model tuned
+    # the learned cost was tracked with: its plain row differs from Ours' (other weights)
+    assert rows["incremental_learned_cost"]["tracking"]["0.0"] != rows["incremental"][
+        "tracking"]["0.0"]

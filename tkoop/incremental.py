@@ -238,13 +238,22 @@ class IncrementalLearner:
         return self.records
 
     # ------------------------------------------------------------------ steps
+    def training_data(self, iteration: int) -> tuple[TrajectoryUnion, torch.Tensor]:
+        """(D(j), trajectory ids trained on) of a finished iteration j: D(0)'s training split
+        and the D_incre rows that existed when T(j) was trained."""
+        return self._union(self._increments(), self.records[iteration].increment_steps)
+
+    def _union(self, increments: TrajectoryDataset | None, steps: int
+               ) -> tuple[TrajectoryUnion, torch.Tensor]:
+        data = TrajectoryUnion([(self.initial, len(self.initial)),
+                                *([(increments, steps)] if increments is not None else [])])
+        inc_ids = torch.unique(data.rows.get("traj_id")[len(self.initial):])
+        return data, torch.cat([self.train_ids, inc_ids])
+
     def _iteration(self, j: int, n: int, increments: TrajectoryDataset | None
                    ) -> IterationRecord:
         inc_steps = len(increments) if increments is not None else 0
-        data = TrajectoryUnion([(self.initial, len(self.initial)),
-                                *([(increments, inc_steps)] if increments is not None else [])])
-        inc_ids = torch.unique(data.rows.get("traj_id")[len(self.initial):])
-        ids = torch.cat([self.train_ids, inc_ids])
+        data, ids = self._union(increments, inc_steps)
         path = self._model_path(j)
         if path.is_file():
             payload = load_checkpoint(path)

@@ -16,6 +16,7 @@ stores in each :class:`~tkoop.incremental.IterationRecord` reads back as a
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -23,12 +24,19 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from tkoop.control.learning import (
+    ImitationConfig,
+    LearnedMPCCost,
+    MPCImitationLoss,
+    demonstrations,
+    fit_through_mpc,
+)
 from tkoop.data import TrajectoryDataset, TrajectoryUnion
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statistics
 from tkoop.metrics import kstep_prediction_error
 from tkoop.models.koopman import StateNormalizer
-from tkoop.robots import get_robot_spec
+from tkoop.robots import get_robot_spec, load_robot
 from tkoop.tracking import (
     TrackingConfig,
     make_tracking_env,
@@ -110,7 +118,7 @@ def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1
 
 @dataclass
 class ControlConfig:
-    Q: float = 1.0  # on the normalised state; F = Q (the authors' weights)
+    Q: float | list[float] = 1.0  # on the normalised state (a list: diagonal over n'); F = Q
     R: float = 1e-3
     S: float = 0.0  # action smoothing sum_j ||u_j - u_{j-1}||^2 (0: the paper's Eq. 5)
     nndm_candidates: int = 32
@@ -186,6 +194,48 @@ class SuiteRunner:
                          self.suite.eps_fail, progress=self.progress)
         finally:
             env.close()
+
+    def with_control(self, control: ControlConfig) -> SuiteRunner:
+        """The same runner with other MPC weights (e.g. learned ones)."""
+        other = copy.copy(self)
+        other.control = control
+        return other
+
+    def learn_through_mpc(self, model: nn.Module, cfg: ImitationConfig, *,
+                          demo_stride: int = 4, initial_S: float = 1e-3,
+                          training_data: tuple[TrajectoryUnion, torch.Tensor] | None = None
+                          ) -> tuple[nn.Module, ControlConfig, list[dict]]:
+        """Fits the MPC cost and/or the model (a copy) so that the MPC's first action
+        imitates the recorded actions of the increment references (training references
+        only: the held-out ones never enter), :func:`tkoop.control.learning.fit_through_mpc`;
+        ``training_data`` = (D(j), ids) feeds Eq. 6 while the model learns. Returns the
+        model, the control config with the (learned) weights and the history."""
+        if self.method not in ("incremental", "dkuc"):
+            raise TkoopConfigError(f"learning through the MPC needs one linear operator "
+                                   f"(incremental, dkuc), not {self.method!r}")
+        model = copy.deepcopy(model)
+        demos = demonstrations(self.suite.increment_refs, self.tracking.horizon,
+                               stride=demo_stride)
+        c = self.control
+        start_S = initial_S if cfg.learn_cost else c.S
+        cost = LearnedMPCCost(self.state_dim, self.action_dim, Q=float(c.Q), R=c.R, S=start_S)
+        robot = load_robot(self.suite.robot, self.suite.terrain)
+        loss = MPCImitationLoss(model, cost, self.tracking.horizon, demos.action.std(0),
+                                torch.as_tensor(robot.u_min), torch.as_tensor(robot.u_max))
+        kstep, batches = None, None
+        if cfg.learn_model and training_data is not None:
+            data, ids = training_data
+            buffer = data.replay_buffer(
+                self.tracking.horizon + 1, self.train_cfg.batch_size, traj_ids=ids,
+                generator=torch.Generator().manual_seed(cfg.seed),
+                weighting=self.train_cfg.replay_weighting)
+            kstep, batches = build_loss(self.method, model, self.model_cfg), buffer.sample
+        history = fit_through_mpc(loss, demos, cfg, kstep_loss=kstep, kstep_batches=batches,
+                                  progress=self.progress)
+        learned = cost.as_config()
+        control = replace(c, Q=learned["Q"], R=learned["R"], S=learned["S"]) \
+            if cfg.learn_cost else c
+        return model.eval(), control, history
 
     def track_increment_refs(self, model: nn.Module) -> dict:
         return self.track(model, self.suite.increment_refs)

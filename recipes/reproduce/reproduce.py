@@ -34,13 +34,14 @@ import pathlib
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
+from tkoop.control.learning import ImitationConfig
 from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
@@ -76,6 +77,7 @@ class Row:
     label: str
     chain: str | None = None  # None: a reference row (replay / ppo), no model
     select: str = "first"  # "track_converge" (the paper's rule), "first", "last"
+    tuning: str | None = None  # "learned_cost" / "control_aware": learned through the MPC
 
 
 CHAINS = {"incremental": Chain("incremental"),
@@ -89,6 +91,10 @@ ROWS = {"incremental": Row("Ours", "incremental", "track_converge"),
         "no_dim_increment": Row("Ours w/o Dim.I.", "no_dim_increment", "last"),
         "dkrl": Row("DKRL", "dkrl"), "dkac": Row("DKAC", "dkac"), "dkuc": Row("DKUC", "dkuc"),
         "nndm": Row("NNDM", "nndm"), "replay": Row("replay (reference actions)"),
+        "incremental_learned_cost": Row("Ours + learned cost", "incremental", "track_converge",
+                                        tuning="learned_cost"),
+        "incremental_control_aware": Row("Ours + control-aware fine-tuning", "incremental",
+                                         "track_converge", tuning="control_aware"),
         "ppo": Row("ppo (reference policy)")}
 LABELS = {name: row.label for name, row in ROWS.items()}
 
@@ -137,7 +143,7 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
 
 # config keys that do not change any result: a resumed run may differ in these only
 FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "hydra",
-             "clip", "track_increment_refs")
+             "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
 
 
 def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
@@ -241,9 +247,50 @@ def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
     return learners
 
 
-def row_tracker(cfg: DictConfig, suite, learners: dict, name: str, j: int | None):
-    """(runner, model, controller) that track row ``name``: a chain's model T(j) (its MPC),
-    or the replay / ppo controller."""
+def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: int,
+                        runs: pathlib.Path) -> dict:
+    """The model and MPC weights of a ``tuning`` row (cached in ``runs/mpc_learning/``):
+    T(j) of its chain with the cost learned (``learned_cost``) or the model fine-tuned with
+    Eq. 6 alongside (``control_aware``) through the MPC, on the increment references; and
+    its evaluation (E_pre(k), held-out references plain) with those weights."""
+    row = ROWS[name]
+    path = runs / "mpc_learning" / f"{row.tuning}-{row.chain}-T{j}.pt"
+    settings = OmegaConf.to_container(cfg.mpc_learning, resolve=True)
+    if path.is_file():
+        payload = load_checkpoint(path)
+        if payload["settings"] != settings:
+            raise TkoopConfigError(f"{path} was learned with other mpc_learning settings "
+                                   f"({payload['settings']}); delete it to learn again")
+        return {**payload, "model": load_model(payload["model"]),
+                "control": ControlConfig(**payload["control"])}
+    start = time.perf_counter()
+    ml = cfg.mpc_learning
+    icfg = ImitationConfig(learn_cost=row.tuning == "learned_cost",
+                           learn_model=row.tuning == "control_aware",
+                           learn_encoder=bool(ml.learn_encoder),
+                           kstep_weight=float(ml.kstep_weight), steps=int(ml.steps),
+                           batch_size=int(ml.batch_size), lr_cost=float(ml.lr_cost),
+                           lr_model=float(ml.lr_model), seed=int(cfg.seed))
+    learner, method = learners[row.chain], CHAINS[row.chain].method
+    runner = runner_for(cfg, suite, method)
+    model, control, history = runner.learn_through_mpc(
+        learner.model(j), icfg, demo_stride=int(ml.demo_stride),
+        initial_S=float(ml.initial_S), training_data=learner.training_data(j))
+    learn_seconds = time.perf_counter() - start
+    evaluation = runner.with_control(control).evaluate(model)
+    payload = {"settings": settings, "model": model_payload(method, model),
+               "control": asdict(control),
+               "history": history, "evaluation": evaluation, "learn_seconds": learn_seconds}
+    save_checkpoint(path, payload)
+    print(f"stage mpc learning / {name}: imitation {history[0]['loss_imitation']:.4g} -> "
+          f"{history[-1]['loss_imitation']:.4g} ({learn_seconds:.0f} s)")
+    return {**payload, "model": model, "control": control}
+
+
+def row_tracker(cfg: DictConfig, suite, learners: dict, name: str, j: int | None,
+                runs: pathlib.Path | None = None):
+    """(runner, model, controller) that track row ``name``: a chain's model T(j) (its MPC,
+    with learned weights for a ``tuning`` row), or the replay / ppo controller."""
     row = ROWS[name]
     chain = CHAINS.get(row.chain)
     runner = runner_for(cfg, suite, chain.method if chain else "incremental")
@@ -252,7 +299,23 @@ def row_tracker(cfg: DictConfig, suite, learners: dict, name: str, j: int | None
     if name == "ppo":
         return runner, None, ppo_controller(load_walking_policy(
             hydra.utils.to_absolute_path(cfg.policy))[0])
+    if row.tuning:
+        tuned = learned_through_mpc(cfg, suite, learners, name, j, runs)
+        return runner.with_control(tuned["control"]), tuned["model"], None
     return runner, learners[row.chain].model(j), None
+
+
+def row_evaluation(cfg: DictConfig, suite, learners: dict, name: str, j: int | None,
+                   runs: pathlib.Path) -> HeldOutEvaluation | None:
+    """The held-out evaluation (plain) of row ``name``'s model: its chain record's, or that
+    of its learned-through-the-MPC variant; None for the reference rows."""
+    row = ROWS[name]
+    if row.chain is None:
+        return None
+    if row.tuning:
+        return HeldOutEvaluation.from_json(
+            learned_through_mpc(cfg, suite, learners, name, j, runs)["evaluation"])
+    return HeldOutEvaluation.of(learners[row.chain].records[j])
 
 
 def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> dict:
@@ -263,16 +326,19 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
     for name in list(cfg.rows) + list(cfg.reference_rows):
         row = ROWS[name]
         j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
-        key = f"{row.chain}-T{j}" if row.chain else name
+        key = (f"{row.tuning}-" if row.tuning else "") + \
+            (f"{row.chain}-T{j}" if row.chain else name)
         path = runs / "tracking" / f"{key}.pt"
+        evaluation = row_evaluation(cfg, suite, learners, name, j, runs)
+        common = {"chain": row.chain, "iteration": j,
+                  "E_pre": evaluation.E_pre if evaluation else None}
         if path.is_file():
-            results[name] = {**load_checkpoint(path), "chain": row.chain, "iteration": j}
+            results[name] = {**load_checkpoint(path), **common}
             continue
         start = time.perf_counter()
-        runner, model, controller = row_tracker(cfg, suite, learners, name, j)
+        runner, model, controller = row_tracker(cfg, suite, learners, name, j, runs)
         out = {"eval": {}}
-        record = learners[row.chain].records[j] if row.chain else None
-        evaluation = HeldOutEvaluation.of(record) if record else None
+        record = learners[row.chain].records[j] if row.chain and not row.tuning else None
         for push in cfg.protocols:
             if float(push) == 0.0 and evaluation:  # the chain's own evaluation
                 out["eval"][str(push)] = evaluation.tracking
@@ -289,7 +355,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
                                             controller)["metrics"]
         out["seconds"] = time.perf_counter() - start
         save_checkpoint(path, out)
-        results[name] = {**out, "chain": row.chain, "iteration": j}
+        results[name] = {**out, **common}
         increment = f", increment refs {out['increment']['T_sur']:.1f}" \
             if "increment" in out else ""
         print(f"stage tracking / {name} ({key}): T_sur held-out plain "
@@ -311,7 +377,7 @@ def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: path
         tracked = {}
         for name in resolve_clip_rows(list(cfg.clip.rows), plain):
             runner, model, controller = row_tracker(cfg, suite, learners, name,
-                                                    results[name]["iteration"])
+                                                    results[name]["iteration"], out / "runs")
             tracked[LABELS[name]] = runner.track(model, refs, push, controller)
         clips.append(clip_of(tracked, "plain" if push == 0 else f"push {push:g} m/s",
                              suite.eps_fail, k))
@@ -330,8 +396,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
         if "increment" in r:
             table[row]["increment refs, plain"] = r["increment"]
     write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
-    epre = {row: HeldOutEvaluation.of(learners[r["chain"]].records[r["iteration"]]).E_pre
-            for row, r in results.items() if r["chain"]}
+    epre = {row: r["E_pre"] for row, r in results.items() if r["chain"]}
     write_kstep_table(epre, list(cfg.ks), out / "kstep",
                       f"k-step prediction error on held-out D(0), {title}", LABELS)
     plot_kstep(epre, list(cfg.ks), out / "kstep.png", f"E_pre(k), {title}", LABELS)
@@ -349,8 +414,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
         if r["chain"]:
             record = learners[r["chain"]].records[r["iteration"]]
             entry.update(chain=r["chain"], selected_iteration=r["iteration"],
-                         latent_dim=record.latent_dim,
-                         E_pre=HeldOutEvaluation.of(record).E_pre)
+                         latent_dim=record.latent_dim, E_pre=r["E_pre"])
         metrics["rows"][row] = entry
     for name, learner in learners.items():
         evaluations = [HeldOutEvaluation.of(x) for x in learner.records]

@@ -44,12 +44,14 @@ class LearnedMPCCost(nn.Module):
     def __init__(self, state_dim: int, action_dim: int, *, Q: float = 1.0, R: float = 1e-3,
                  S: float = 1e-4, fix_scale: bool = True) -> None:
         super().__init__()
-        if min(Q, R, S) <= 0:
-            raise TkoopConfigError(f"the starting weights must be positive (log-parametrised),"
-                                   f" got Q {Q}, R {R}, S {S}")
+        if min(Q, R) <= 0 or S < 0:
+            raise TkoopConfigError(f"the starting weights must be positive (log-parametrised;"
+                                   f" S = 0: no smoothing term), got Q {Q}, R {R}, S {S}")
         self.log_q = nn.Parameter(torch.full((state_dim,), float(Q)).log().double())
         self.log_r = nn.Parameter(torch.tensor(float(R)).log().double())
-        self.log_s = nn.Parameter(torch.tensor(float(S)).log().double())
+        # S = 0 keeps Eq. 5 without the smoothing term (log S = -inf, not learned)
+        self.log_s = nn.Parameter(torch.tensor(float(S)).log().double(),
+                                  requires_grad=S > 0)
         self.fix_scale = fix_scale
         self.register_buffer("log_q_mean", self.log_q.detach().mean().clone())
         self.state_dim, self.action_dim = state_dim, action_dim
@@ -93,16 +95,18 @@ class Demonstrations:
 
 
 def demonstrations(refs: TensorDictBase, horizon: int, start: int = 1,
-                   stop: int | None = None, state_key: str = "state") -> Demonstrations:
-    """Every step i in [start, stop) of every reference in ``refs`` [N, L] (keys ``state``,
-    ``action``) that has H states after it: (x*_i, x*_{i+1..i+H}, u*_i, u*_{i-1})."""
+                   stop: int | None = None, stride: int = 1,
+                   state_key: str = "state") -> Demonstrations:
+    """Every ``stride``-th step i in [start, stop) of every reference in ``refs`` [N, L]
+    (keys ``state``, ``action``) that has H states after it: (x*_i, x*_{i+1..i+H}, u*_i,
+    u*_{i-1}), with the reference's own action range as its box."""
     x, u = refs[state_key], refs["action"]
     n, length = x.shape[:2]
     stop = length - horizon if stop is None else min(stop, length - horizon)
     if start < 1 or stop <= start:
         raise TkoopDataError(f"references of {length} steps give no demonstration step in "
                              f"[{start}, {stop}) with {horizon} steps after it")
-    steps = torch.arange(start, stop)
+    steps = torch.arange(start, stop, max(1, stride))
     window = steps[:, None] + torch.arange(1, horizon + 1)[None]  # (T, H)
     flat = lambda t: t.reshape(-1, *t.shape[2:])
     low = u.amin(1, keepdim=True).expand(n, len(steps), -1)
@@ -156,3 +160,77 @@ class MPCImitationLoss(LossModule):
 
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         pass
+
+
+@dataclass
+class ImitationConfig:
+    """What :func:`fit_through_mpc` learns, and how long."""
+
+    learn_cost: bool = True  # Q, R, S of :class:`LearnedMPCCost`
+    learn_model: bool = False  # A, B (control-aware fine-tuning)
+    learn_encoder: bool = False  # and the lifting network g'
+    kstep_weight: float = 1.0  # weight of Eq. 6 on D(j) slices while the model learns
+    steps: int = 300  # gradient steps
+    batch_size: int = 256  # demonstration steps per step
+    lr_cost: float = 0.05
+    lr_model: float = 1e-4
+    seed: int = 0
+
+    def validate(self) -> None:
+        if not (self.learn_cost or self.learn_model):
+            raise TkoopConfigError("nothing to learn: set learn_cost and/or learn_model")
+        if self.learn_encoder and not self.learn_model:
+            raise TkoopConfigError("learn_encoder needs learn_model")
+        if self.steps < 1 or self.batch_size < 1 or self.kstep_weight < 0:
+            raise TkoopConfigError("steps and batch_size must be >= 1, kstep_weight >= 0")
+
+
+def fit_through_mpc(loss: MPCImitationLoss, demos: Demonstrations, cfg: ImitationConfig, *,
+                    kstep_loss: LossModule | None = None, kstep_batches=None,
+                    progress: bool = True) -> list[dict]:
+    """Adam on L_imit (+ ``kstep_weight`` x the ``loss_*`` of ``kstep_loss`` on batches drawn
+    by ``kstep_batches()`` while the model learns). Returns one history row per 10 steps."""
+    from tqdm import tqdm
+
+    cfg.validate()
+    model, cost = loss.model, loss.cost
+    for p in cost.parameters():
+        p.requires_grad_(cfg.learn_cost and bool(torch.isfinite(p).all()))
+    for name, p in model.named_parameters():
+        p.requires_grad_(cfg.learn_model and (cfg.learn_encoder or name.split(".")[0] in
+                                              ("A", "B")))
+    groups = []
+    if cfg.learn_cost:
+        groups.append({"params": [p for p in cost.parameters() if p.requires_grad],
+                       "lr": cfg.lr_cost})
+    if cfg.learn_model:
+        groups.append({"params": [p for p in model.parameters() if p.requires_grad],
+                       "lr": cfg.lr_model})
+    optimizer = torch.optim.Adam(groups)
+    generator = torch.Generator().manual_seed(cfg.seed)
+    history, bar = [], tqdm(range(cfg.steps), desc="mpc learning", disable=not progress)
+    for step in bar:
+        index = torch.randint(len(demos), (min(cfg.batch_size, len(demos)),),
+                              generator=generator)
+        out = loss(demos.batch(index))
+        total = out["loss_imitation"]
+        kstep = None
+        if cfg.learn_model and kstep_loss is not None and cfg.kstep_weight > 0:
+            k_out = kstep_loss(kstep_batches())
+            kstep = sum(v for k, v in k_out.items() if k.startswith("loss_"))
+            total = total + cfg.kstep_weight * kstep
+        if not torch.isfinite(total):
+            raise TkoopDataError(f"learning through the MPC diverged at step {step} (loss "
+                                 f"{float(total)}); lower lr_cost / lr_model")
+        optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        optimizer.step()
+        if step % 10 == 0 or step == cfg.steps - 1:
+            row = {"step": step, "loss_imitation": float(out["loss_imitation"]),
+                   "action_error": float(out["action_error"]),
+                   "loss_kstep": None if kstep is None else float(kstep)}
+            history.append(row)
+            bar.set_postfix(imitation=f"{row['loss_imitation']:.4g}")
+    for p in [*cost.parameters(), *model.parameters()]:
+        p.requires_grad_(False)
+    return history

@@ -79,6 +79,15 @@ control:
   nndm_candidates: 32        # random shooting (Nagabandi et al.)
   nndm_horizon: 8
   nndm_iterations: 1
+mpc_learning:                # rows incremental_learned_cost / incremental_control_aware:
+  steps: 300                 # Ours' model with the MPC cost learned, or the model fine-tuned
+  batch_size: 256            # (with Eq. 6 alongside), so that the MPC's first action
+  lr_cost: 0.05              # imitates the increment references' recorded actions
+  lr_model: 1.0e-4           # (tkoop.control.learning; not in the paper)
+  kstep_weight: 1.0          # Eq. 6 on D(j) slices while the model learns
+  learn_encoder: false       # control_aware: A and B only (true: the lifting network too)
+  demo_stride: 4             # every 4th step of each increment reference window
+  initial_S: 1.0e-3          # learned_cost: the smoothing weight starts here (S > 0)
 clip:                        # tracking.mp4 (+ tracking_frame.png, clip_states.pt) next to
   enabled: true              # the tables: the first held-out references, plain and under
   rows: [incremental, best_baseline, replay]  # the strongest push, rows side by side
