@@ -25,4 +25,5 @@ if __name__ == "__main__":
     extra = [override for key, override in DEFAULTS.items() if key not in given]
     sys.argv = [sys.argv[0], *extra, *sys.argv[1:]]
     script = pathlib.Path(__file__).resolve().parents[1] / "reproduce" / "reproduce.py"
+    sys.path.insert(0, str(script.parent))  # its sibling modules, as when run directly
     runpy.run_path(str(script), run_name="__main__")

@@ -28,17 +28,18 @@ Stages (each resumable: rerun the same command after an interruption):
 
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
+from reproduce_outputs import write_outputs
+from reproduce_rows import CHAINS, LABELS, ROWS, Row
 from torchrl.record.loggers import get_logger
 
 from tkoop.control.learning import ImitationConfig
@@ -46,57 +47,12 @@ from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
-from tkoop.reporting import (
-    plot_joint_tracking,
-    plot_kstep,
-    write_kstep_table,
-    write_tracking_table,
-)
+from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
-from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
 from tkoop.training import TrainConfig
-
-
-@dataclass(frozen=True)
-class Chain:
-    """One run of :class:`IncrementalLearner`: a method with Algorithm 1's switches."""
-
-    method: str
-    data_increment: bool = True
-    dimension_increment: bool = True
-    iterate: bool = True  # False: a baseline, T(0) only
-
-
-@dataclass(frozen=True)
-class Row:
-    """A row of the tables: which chain's model it tracks, and which iteration of it."""
-
-    label: str
-    chain: str | None = None  # None: a reference row (replay / ppo), no model
-    select: str = "first"  # "track_converge" (the paper's rule), "first", "last"
-    tuning: str | None = None  # "learned_cost" / "control_aware": learned through the MPC
-
-
-CHAINS = {"incremental": Chain("incremental"),
-          "no_data_increment": Chain("incremental", data_increment=False),
-          "no_dim_increment": Chain("incremental", dimension_increment=False),
-          **{m: Chain(m, False, False, iterate=False) for m in ("dkrl", "dkac", "dkuc", "nndm")}}
-ROWS = {"incremental": Row("Ours", "incremental", "track_converge"),
-        "incremental_t0": Row("Ours, T(0) only", "incremental", "first"),
-        "incremental_all": Row("Ours, all increments (no TrackConverge)", "incremental", "last"),
-        "no_data_increment": Row("Ours w/o Data.I.", "no_data_increment", "last"),
-        "no_dim_increment": Row("Ours w/o Dim.I.", "no_dim_increment", "last"),
-        "dkrl": Row("DKRL", "dkrl"), "dkac": Row("DKAC", "dkac"), "dkuc": Row("DKUC", "dkuc"),
-        "nndm": Row("NNDM", "nndm"), "replay": Row("replay (reference actions)"),
-        "incremental_learned_cost": Row("Ours + learned cost", "incremental", "track_converge",
-                                        tuning="learned_cost"),
-        "incremental_control_aware": Row("Ours + control-aware fine-tuning", "incremental",
-                                         "track_converge", tuning="control_aware"),
-        "ppo": Row("ppo (reference policy)")}
-LABELS = {name: row.label for name, row in ROWS.items()}
 
 
 def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
@@ -265,8 +221,8 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
                 "control": ControlConfig(**payload["control"])}
     start = time.perf_counter()
     ml = cfg.mpc_learning
-    icfg = ImitationConfig(learn_cost=row.tuning == "learned_cost",
-                           learn_model=row.tuning == "control_aware",
+    icfg = ImitationConfig(learn_cost=row.tuning in ("learned_cost", "cost_and_model"),
+                           learn_model=row.tuning in ("control_aware", "cost_and_model"),
                            learn_encoder=bool(ml.learn_encoder),
                            kstep_weight=float(ml.kstep_weight), steps=int(ml.steps),
                            batch_size=int(ml.batch_size), lr_cost=float(ml.lr_cost),
@@ -384,75 +340,6 @@ def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: path
     loggers = loggers_for(cfg, out / "runs" / "clip", "clip") if cfg.wandb.enabled else ()
     return write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
                       stride=int(cfg.clip.stride), loggers=loggers, progress=bool(cfg.progress))
-
-
-def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, results: dict,
-                  stage_seconds: dict) -> None:
-    title = f"{cfg.suite} ({cfg.scale} scale, seed {cfg.seed}, {suite.eval_refs.shape[0]} " \
-            f"held-out refs, eps_fail {suite.eps_fail})"
-    table = {row: {f"held-out, push {p}" if float(p) else "held-out, plain": m
-                   for p, m in r["eval"].items()} for row, r in results.items()}
-    for row, r in results.items():
-        if "increment" in r:
-            table[row]["increment refs, plain"] = r["increment"]
-    write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
-    epre = {row: r["E_pre"] for row, r in results.items() if r["chain"]}
-    write_kstep_table(epre, list(cfg.ks), out / "kstep",
-                      f"k-step prediction error on held-out D(0), {title}", LABELS)
-    plot_kstep(epre, list(cfg.ks), out / "kstep.png", f"E_pre(k), {title}", LABELS)
-    plot_joint_tracking({row: r["example"] for row, r in results.items()},
-                        out / "tracking.png", title, labels=LABELS)
-    write_iterations(cfg, out, learners, title)
-    metrics = {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
-               "eps_fail": suite.eps_fail, "eval_references": int(suite.eval_refs.shape[0]),
-               "increment_windows": int(suite.increment_refs.shape[0]),
-               "stage_seconds": stage_seconds, "rows": {}, "chains": {}}
-    for row, r in results.items():
-        entry = {"label": LABELS[row], "tracking": r["eval"],
-                 "increment_tracking": r.get("increment"),
-                 "tracking_seconds": r["seconds"]}
-        if r["chain"]:
-            record = learners[r["chain"]].records[r["iteration"]]
-            entry.update(chain=r["chain"], selected_iteration=r["iteration"],
-                         latent_dim=record.latent_dim, E_pre=r["E_pre"])
-        metrics["rows"][row] = entry
-    for name, learner in learners.items():
-        evaluations = [HeldOutEvaluation.of(x) for x in learner.records]
-        metrics["chains"][name] = {
-            "latent_dims": [x.latent_dim for x in learner.records],
-            "dataset_steps": [x.dataset_steps for x in learner.records],
-            "increment_T_sur": [x.increment_T_sur for x in learner.records],
-            "eval_T_sur": [e.T_sur for e in evaluations],
-            "eval_T_sur_ci": [e.tracking.get("T_sur_ci") for e in evaluations],
-            "train_seconds": sum(x.seconds for x in learner.records)}
-    write_json_atomic(out / "metrics.json", metrics)
-
-
-def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: str) -> None:
-    """Every chain's every iteration (Table 2 read at equal iteration counts)."""
-    header = ["chain", "iteration", "latent_dim", "dataset_steps", "epochs", "final_loss",
-              "increment_T_sur", "increment_T_sur_ci", "eval_T_sur", "eval_T_sur_ci",
-              "eval_E_JrPE", "eval_E_JrAE", *[f"E_pre({k})" for k in cfg.ks], "seconds"]
-    lines = []
-    for name, learner in learners.items():
-        for r in learner.records:
-            evaluation = HeldOutEvaluation.of(r)
-            inc, ev = r.increment_tracking or {}, evaluation.tracking
-            fmt_ci = lambda m: "" if "T_sur_ci" not in m else \
-                f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"
-            lines.append([name, r.iteration, r.latent_dim, r.dataset_steps,
-                          r.train.get("epochs", ""), f"{r.train['final_loss']:.4f}",
-                          f"{inc['T_sur']:.1f}" if inc else "", fmt_ci(inc),
-                          f"{ev['T_sur']:.1f}", fmt_ci(ev), f"{ev['E_JrPE']:.4f}",
-                          f"{ev['E_JrAE']:.1f}",
-                          *[f"{evaluation.E_pre[str(k)]:.4f}" for k in cfg.ks],
-                          round(r.seconds, 1)])
-    with open(out / "iterations.csv", "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *lines])
-    md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",
-          "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    md += ["| " + " | ".join(str(v) for v in line) + " |" for line in lines]
-    (out / "iterations.md").write_text("\n".join(md) + "\n")
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

@@ -1,0 +1,34 @@
+"""Learning through the MPC: Ours' model with a learned MPC cost, or fine-tuned through the
+MPC (control-aware), or both, evaluated like every row of the reproduction.
+
+    python recipes/mpc_learning/learn.py                        # Flat-Go2, CPU scale, seed 0
+    python recipes/mpc_learning/learn.py seed=1 mpc_learning.steps=600
+    python recipes/mpc_learning/learn.py rows=[incremental,incremental_cost_and_model]
+
+The reproduction recipe (``recipes/reproduce/reproduce.py``, same configs and ``out_dir``)
+restricted to the rows ``incremental`` (Ours, for comparison), ``incremental_learned_cost``
+and ``incremental_control_aware``, without the reference rows: it reuses the seed's trained
+chain when the reproduction ran first (else it trains it). What is learned
+(``tkoop.control.learning``): diagonal Q, R and the smoothing weight S, positive, so that
+the MPC's first action u_0(x*_i, x*_{i+1..i+H}) matches the recorded action u*_i of the
+increment references (training references only); or A and B (optionally the lifting
+network) on the same loss plus Eq. 6 (``mpc_learning.kstep_weight``). Settings: the
+``mpc_learning`` block of the reproduction config. See docs/recipes/mpc_learning.md.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import runpy
+import sys
+
+DEFAULTS = {"rows": "rows=[incremental,incremental_learned_cost,incremental_control_aware]",
+            "reference_rows": "reference_rows=[]"}
+
+if __name__ == "__main__":
+    given = {arg.split("=", 1)[0] for arg in sys.argv[1:] if "=" in arg}
+    extra = [override for key, override in DEFAULTS.items() if key not in given]
+    sys.argv = [sys.argv[0], *extra, *sys.argv[1:]]
+    script = pathlib.Path(__file__).resolve().parents[1] / "reproduce" / "reproduce.py"
+    sys.path.insert(0, str(script.parent))  # its sibling modules, as when run directly
+    runpy.run_path(str(script), run_name="__main__")

@@ -1,0 +1,48 @@
+"""The reproduction's chains (runs of Algorithm 1 or a baseline) and rows (what each table
+row tracks), as typed specs."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Chain:
+    """One run of :class:`IncrementalLearner`: a method with Algorithm 1's switches."""
+
+    method: str
+    data_increment: bool = True
+    dimension_increment: bool = True
+    iterate: bool = True  # False: a baseline, T(0) only
+
+
+@dataclass(frozen=True)
+class Row:
+    """A row of the tables: which chain's model it tracks, and which iteration of it."""
+
+    label: str
+    chain: str | None = None  # None: a reference row (replay / ppo), no model
+    select: str = "first"  # "track_converge" (the paper's rule), "first", "last"
+    tuning: str | None = None  # learned through the MPC: learned_cost, control_aware, or
+    # cost_and_model (recipes/mpc_learning/learn.py)
+
+
+CHAINS = {"incremental": Chain("incremental"),
+          "no_data_increment": Chain("incremental", data_increment=False),
+          "no_dim_increment": Chain("incremental", dimension_increment=False),
+          **{m: Chain(m, False, False, iterate=False) for m in ("dkrl", "dkac", "dkuc", "nndm")}}
+ROWS = {"incremental": Row("Ours", "incremental", "track_converge"),
+        "incremental_t0": Row("Ours, T(0) only", "incremental", "first"),
+        "incremental_all": Row("Ours, all increments (no TrackConverge)", "incremental", "last"),
+        "no_data_increment": Row("Ours w/o Data.I.", "no_data_increment", "last"),
+        "no_dim_increment": Row("Ours w/o Dim.I.", "no_dim_increment", "last"),
+        "dkrl": Row("DKRL", "dkrl"), "dkac": Row("DKAC", "dkac"), "dkuc": Row("DKUC", "dkuc"),
+        "nndm": Row("NNDM", "nndm"), "replay": Row("replay (reference actions)"),
+        "incremental_learned_cost": Row("Ours + learned cost", "incremental", "track_converge",
+                                        tuning="learned_cost"),
+        "incremental_control_aware": Row("Ours + control-aware fine-tuning", "incremental",
+                                         "track_converge", tuning="control_aware"),
+        "incremental_cost_and_model": Row("Ours + learned cost and model", "incremental",
+                                          "track_converge", tuning="cost_and_model"),
+        "ppo": Row("ppo (reference policy)")}
+LABELS = {name: row.label for name, row in ROWS.items()}
