@@ -1,6 +1,7 @@
 """Summary over seeds of a suite's reproduction, beside the paper's numbers.
 
     python recipes/reproduce/summarize.py results/flat-go2/cpu     # reads seed*/metrics.json
+    python recipes/reproduce/summarize.py results                  # Table 1 over the suites
 
 Writes ``<folder>/summary.md`` and ``summary.csv``: per row and protocol, T_sur and E_JrPE /
 E_JrAE of each seed (with that seed's 95 % bootstrap interval over references), their mean
@@ -17,10 +18,23 @@ import pathlib
 import statistics
 import sys
 
-# Table 8 (Flat-Unitree-Go2): E_JrPE, E_JrAE, T_sur of each method
-PAPER = {"flat-go2": {"incremental": (0.0404, 55.878, 185.58), "dkrl": (0.0733, 104.33, 162.45),
-                      "dkac": (0.1710, 186.20, 19.512), "dkuc": (0.1328, 89.078, 115.70),
-                      "nndm": (0.1716, 203.10, 4.66)}}
+# Tables 6-9 (Flat-ANYmal-D, Flat-A1, Flat-Go2, Rough-Go2): E_JrPE, E_JrAE, T_sur per method
+PAPER = {
+    "flat-anymal-d": {"incremental": (0.0482, 52.998, 193.69), "dkrl": (0.0801, 69.951, 180.57),
+                      "dkac": (0.2422, 69.462, 44.602), "dkuc": (0.3137, 47.115, 27.968),
+                      "nndm": (0.1841, 75.256, 35.036)},
+    "flat-a1": {"incremental": (0.0282, 47.925, 191.37), "dkrl": (0.0482, 70.572, 161.59),
+                "dkac": (0.1462, 276.94, 10.892), "dkuc": (0.0382, 69.622, 176.96),
+                "nndm": (0.2166, 253.86, 3.828)},
+    "flat-go2": {"incremental": (0.0404, 55.878, 185.58), "dkrl": (0.0733, 104.33, 162.45),
+                 "dkac": (0.1710, 186.20, 19.512), "dkuc": (0.1328, 89.078, 115.70),
+                 "nndm": (0.1716, 203.10, 4.66)},
+    "rough-go2": {"incremental": (0.0404, 36.876, 173.30), "dkrl": (0.0760, 72.722, 92.946),
+                  "dkac": (0.1648, 91.032, 21.842), "dkuc": (0.1177, 35.616, 82.004),
+                  "nndm": (0.1180, 147.10, 28.006)},
+}
+METHODS = {"incremental": "Ours", "dkrl": "DKRL", "dkuc": "DKUC", "dkac": "DKAC",
+           "nndm": "NNDM"}
 # Table 2 (average of Flat-Go2 and Flat-G1): T_sur
 PAPER_TABLE2 = {"incremental_all": 187.8470, "no_dim_increment": 101.1310,
                 "no_data_increment": 52.5400}
@@ -95,5 +109,75 @@ def summarize(folder: pathlib.Path) -> str:
     return text
 
 
+def _seed_runs(folder: pathlib.Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("seed*/metrics.json"))]
+
+
+def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
+    """Table 1's layout over the suites present under ``root`` (``<suite>/<scale>/seed*/``):
+    T_sur and E_JrPE of each method per suite (plain protocol, held-out references; one seed:
+    its 95 % bootstrap interval, several: mean ± sd over seeds), the average over those
+    suites, and the paper's values of the same suites (Tables 6-9) beside them."""
+    suites = {}
+    for folder in sorted(root.glob(f"*/{scale}")):
+        runs = _seed_runs(folder)
+        if runs:
+            suites[folder.parent.name] = runs
+    if not suites:
+        raise SystemExit(f"no <suite>/{scale}/seed*/metrics.json under {root}")
+    header = ["method", *[f"{s} T_sur (paper)" for s in suites], "average T_sur (paper)",
+              *[f"{s} E_JrPE (paper)" for s in suites], "average E_JrPE (paper)"]
+    lines = []
+    for method, label in METHODS.items():
+        t_cells, e_cells, t_avg, e_avg, t_paper, e_paper = [], [], [], [], [], []
+        for suite, runs in suites.items():
+            plain = [r["rows"][method]["tracking"]["0.0"] for r in runs if method in r["rows"]]
+            paper = PAPER.get(suite, {}).get(method)
+            if not plain:
+                t_cells.append("")
+                e_cells.append("")
+                continue
+            t = [m["T_sur"] for m in plain]
+            e = [m["E_JrPE"] for m in plain]
+            t_avg.append(statistics.mean(t))
+            e_avg.append(statistics.mean(e))
+            if len(plain) == 1:
+                lo, hi = plain[0]["T_sur_ci"]
+                t_cell = f"{t[0]:.1f} [{lo:.1f}, {hi:.1f}]"
+                lo, hi = plain[0]["E_JrPE_ci"]
+                e_cell = f"{e[0]:.4f} [{lo:.4f}, {hi:.4f}]"
+            else:
+                t_cell = f"{statistics.mean(t):.1f} ± {statistics.stdev(t):.1f}"
+                e_cell = f"{statistics.mean(e):.4f} ± {statistics.stdev(e):.4f}"
+            if paper:
+                t_paper.append(paper[2])
+                e_paper.append(paper[0])
+            t_cells.append(t_cell + (f" ({paper[2]:.1f})" if paper else ""))
+            e_cells.append(e_cell + (f" ({paper[0]:.4f})" if paper else ""))
+        if not t_avg:
+            continue
+        avg = lambda v, d: f"{statistics.mean(v):.{d}f}" if v else ""
+        lines.append([label, *t_cells, f"{avg(t_avg, 1)} ({avg(t_paper, 1)})", *e_cells,
+                      f"{avg(e_avg, 4)} ({avg(e_paper, 4)})"])
+    seeds = {s: len(r) for s, r in suites.items()}
+    md = [f"# Table 1 over the suites present ({scale} scale)", "",
+          "Plain protocol, held-out references, 200 steps. One seed: T_sur [95 % bootstrap "
+          "interval over references]; several: mean ± sd over seeds. In brackets: the paper's "
+          "value (Tables 6-9); the averages are over the suites listed here only (the paper's "
+          "Table 1 averages seven). Seeds per suite: "
+          + ", ".join(f"{s} {n}" for s, n in seeds.items()) + ".", "",
+          "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    md += ["| " + " | ".join(line) + " |" for line in lines]
+    text = "\n".join(md) + "\n"
+    (root / "summary.md").write_text(text)
+    with open(root / "summary.csv", "w", newline="") as handle:
+        csv.writer(handle).writerows([header, *lines])
+    return text
+
+
 if __name__ == "__main__":
-    print(summarize(pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/flat-go2/cpu")))
+    target = pathlib.Path(sys.argv[1] if len(sys.argv) > 1 else "results/flat-go2/cpu")
+    if any(target.glob("seed*/metrics.json")):
+        print(summarize(target))
+    else:  # a results root: Table 1 over its suites
+        print(summarize_suites(target))

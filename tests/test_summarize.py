@@ -1,0 +1,51 @@
+"""recipes/reproduce/summarize.py: the summary over seeds and Table 1 over suites, from
+hand-made metrics.json files whose means and spreads are known."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes" / "reproduce"))
+from summarize import summarize, summarize_suites  # noqa: E402
+
+
+def _metrics(suite: str, seed: int, t_sur: dict[str, float]) -> dict:
+    rows = {}
+    for row, t in t_sur.items():
+        m = {"T_sur": t, "T_sur_ci": [t - 2, t + 1], "E_JrPE": t / 4000,
+             "E_JrPE_ci": [t / 4000 - 1e-3, t / 4000 + 1e-3], "E_JrAE": 50.0}
+        rows[row] = {"label": row, "tracking": {"0.0": m}}
+    return {"suite": suite, "scale": "cpu", "seed": seed, "eval_references": 8,
+            "eps_fail": 0.16, "rows": rows, "chains": {}}
+
+
+def _write(root: pathlib.Path, suite: str, seed: int, t_sur: dict[str, float]) -> None:
+    folder = root / suite / "cpu" / f"seed{seed}"
+    folder.mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps(_metrics(suite, seed, t_sur)))
+
+
+def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
+    _write(tmp_path, "flat-go2", 0, {"incremental": 190.0, "dkuc": 150.0})
+    _write(tmp_path, "flat-go2", 1, {"incremental": 194.0, "dkuc": 140.0})
+    _write(tmp_path, "flat-a1", 0, {"incremental": 180.0})
+    text = summarize_suites(tmp_path)
+    ours = next(line for line in text.splitlines() if line.startswith("| Ours"))
+    cells = [c.strip() for c in ours.strip("|").split("|")]
+    # suites in name order: flat-a1 (one seed: its interval), flat-go2 (two: mean ± sd)
+    assert cells[1] == "180.0 [178.0, 181.0] (191.4)"
+    assert cells[2] == "192.0 ± 2.8 (185.6)"  # sd of 190, 194 = 2.83
+    assert cells[3] == "186.0 (188.5)"  # (180 + 192) / 2; paper (191.37 + 185.58) / 2
+    dkuc = next(line for line in text.splitlines() if line.startswith("| DKUC"))
+    assert [c.strip() for c in dkuc.strip("|").split("|")][1:4] == [
+        "", "145.0 ± 7.1 (115.7)", "145.0 (115.7)"]
+    assert (tmp_path / "summary.csv").is_file()
+    per_seed = summarize(tmp_path / "flat-go2" / "cpu")
+    line = next(row for row in per_seed.splitlines() if row.startswith("| incremental"))
+    assert "190.0 [188.0, 191.0]" in line and "192.0 ± 2.8" in line and "185.6" in line
+    with pytest.raises(SystemExit, match="no <suite>/cpu"):
+        summarize_suites(tmp_path / "empty")
