@@ -61,8 +61,8 @@ class BoxQP:
         d = hessian.shape[0]
         if hessian.shape != (d, d):
             raise TkoopConfigError(f"the Hessian must be square, got {tuple(hessian.shape)}")
-        lower, upper = torch.as_tensor(lower, dtype=hessian.dtype), torch.as_tensor(
-            upper, dtype=hessian.dtype)
+        lower = torch.as_tensor(lower, dtype=hessian.dtype, device=hessian.device)
+        upper = torch.as_tensor(upper, dtype=hessian.dtype, device=hessian.device)
         if lower.shape != (d,) or upper.shape != (d,):
             raise TkoopConfigError(f"bounds must have shape ({d},)")
         if (lower > upper).any():
@@ -71,7 +71,8 @@ class BoxQP:
                                    f"{float(upper[bad])}): the box is empty")
         if not torch.isfinite(hessian).all():
             raise TkoopDataError("the Hessian holds NaN or inf: the model's A or B is not finite")
-        hessian = 0.5 * (hessian + hessian.T) + regularization * torch.eye(d, dtype=hessian.dtype)
+        hessian = 0.5 * (hessian + hessian.T) + regularization * torch.eye(
+            d, dtype=hessian.dtype, device=hessian.device)
         eig = torch.linalg.eigvalsh(hessian)
         lam_min, lam_max = float(eig[0]), float(eig[-1])
         if lam_min <= 1e-12 * max(lam_max, 1e-300):

@@ -35,10 +35,11 @@ import torch
 from tkoop.errors import TkoopConfigError
 
 
-def _as_matrix(weight: torch.Tensor, dim: int, name: str) -> torch.Tensor:
-    weight = torch.as_tensor(weight)
+def _as_matrix(weight: torch.Tensor, dim: int, name: str, device: torch.device
+               ) -> torch.Tensor:
+    weight = torch.as_tensor(weight, device=device)
     if weight.ndim == 0:
-        return weight * torch.eye(dim, dtype=weight.dtype)
+        return weight * torch.eye(dim, dtype=weight.dtype, device=device)
     if weight.ndim == 1:
         if weight.shape[0] != dim:
             raise TkoopConfigError(f"{name} has {weight.shape[0]} weights, expected {dim}")
@@ -117,25 +118,25 @@ def condense(A: torch.Tensor, B: torch.Tensor, horizon: int, state_dim: int,
         raise TkoopConfigError(f"state_dim n' = {state_dim} must lie in [1, n = {n}]")
     if horizon < 1:
         raise TkoopConfigError("the horizon must be >= 1")
-    dtype = A.dtype
-    Q = _as_matrix(Q, state_dim, "Q").to(dtype)
-    F = _as_matrix(F, state_dim, "F").to(dtype)
-    R = _as_matrix(R, m, "R").to(dtype)
-    S = _as_matrix(S, m, "S").to(dtype)
+    dtype, device = A.dtype, A.device  # everything follows the model's operators
+    Q = _as_matrix(Q, state_dim, "Q", device).to(dtype)
+    F = _as_matrix(F, state_dim, "F", device).to(dtype)
+    R = _as_matrix(R, m, "R", device).to(dtype)
+    S = _as_matrix(S, m, "S", device).to(dtype)
     powers = [A[:state_dim]]  # P A^k, k = 1..H
     for _ in range(horizon - 1):
         powers.append(powers[-1] @ A)
     M = torch.cat(powers, 0)
     pab = [B[:state_dim]] + [p @ B for p in powers[:-1]]  # P A^k B, k = 0..H-1
-    C = torch.zeros(horizon * state_dim, horizon * m, dtype=dtype)
+    C = torch.zeros(horizon * state_dim, horizon * m, dtype=dtype, device=device)
     for k in range(horizon):  # row block k is x_{k+1}
         for j in range(k + 1):
             C[k * state_dim:(k + 1) * state_dim, j * m:(j + 1) * m] = pab[k - j]
     Q_bar = torch.block_diag(*([Q] * (horizon - 1) + [F]))
     R_bar = torch.block_diag(*([R] * horizon))
     S_bar = torch.block_diag(*([S] * horizon))
-    eye = torch.eye(horizon * m, dtype=dtype)
-    D = eye - torch.diag(torch.ones((horizon - 1) * m, dtype=dtype), -m)
+    eye = torch.eye(horizon * m, dtype=dtype, device=device)
+    D = eye - torch.diag(torch.ones((horizon - 1) * m, dtype=dtype, device=device), -m)
     hessian = 2.0 * (C.T @ Q_bar @ C + R_bar + D.T @ S_bar @ D)
     hessian = 0.5 * (hessian + hessian.T)
     return CondensedMPC(M=M, C=C, Q_bar=Q_bar, R_bar=R_bar, hessian=hessian, D=D, S_bar=S_bar,

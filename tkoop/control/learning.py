@@ -106,8 +106,8 @@ def demonstrations(refs: TensorDictBase, horizon: int, start: int = 1,
     if start < 1 or stop <= start:
         raise TkoopDataError(f"references of {length} steps give no demonstration step in "
                              f"[{start}, {stop}) with {horizon} steps after it")
-    steps = torch.arange(start, stop, max(1, stride))
-    window = steps[:, None] + torch.arange(1, horizon + 1)[None]  # (T, H)
+    steps = torch.arange(start, stop, max(1, stride), device=x.device)
+    window = steps[:, None] + torch.arange(1, horizon + 1, device=x.device)[None]  # (T, H)
     flat = lambda t: t.reshape(-1, *t.shape[2:])
     low = u.amin(1, keepdim=True).expand(n, len(steps), -1)
     high = u.amax(1, keepdim=True).expand(n, len(steps), -1)

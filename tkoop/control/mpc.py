@@ -31,6 +31,13 @@ from tkoop.errors import TkoopConfigError, TkoopDataError
 BACKENDS = ("torch", "cvxpylayers", "cvxpy")
 
 
+def module_device(module: torch.nn.Module) -> torch.device:
+    """Where ``module``'s parameters (or buffers) live; the CPU for a module with neither."""
+    for tensor in (*module.parameters(), *module.buffers()):
+        return tensor.device
+    return torch.device("cpu")
+
+
 def _check(A, B, z0, x_ref, u_min, u_max) -> tuple[int, int, int, int]:
     n, m = B.shape
     if A.shape != (n, n):
@@ -54,9 +61,9 @@ class LinearMPC:
                  Q, R, F, u_min: torch.Tensor, u_max: torch.Tensor, *, S=0.0,
                  regularization: float = 0.0, **solver_kwargs) -> None:
         self.condensed: CondensedMPC = condense(A, B, horizon, state_dim, Q, R, F, S)
-        dtype = self.condensed.hessian.dtype
-        self.lower = torch.as_tensor(u_min, dtype=dtype).repeat(horizon)
-        self.upper = torch.as_tensor(u_max, dtype=dtype).repeat(horizon)
+        dtype, device = self.condensed.hessian.dtype, self.condensed.hessian.device
+        self.lower = torch.as_tensor(u_min, dtype=dtype, device=device).repeat(horizon)
+        self.upper = torch.as_tensor(u_max, dtype=dtype, device=device).repeat(horizon)
         self.regularization = regularization
         self.solver = BoxQP(self.condensed.hessian.detach(), self.lower, self.upper,
                             regularization=regularization, **solver_kwargs)
@@ -80,13 +87,13 @@ class LinearMPC:
         q = self.condensed.linear_term(z0, x_ref, u_prev)
         hessian = self.condensed.hessian
         if self.regularization:
-            hessian = hessian + self.regularization * torch.eye(hessian.shape[0],
-                                                                dtype=hessian.dtype)
+            hessian = hessian + self.regularization * torch.eye(
+                hessian.shape[0], dtype=hessian.dtype, device=hessian.device)
         flat = None if warm_start is None else warm_start.reshape(z0.shape[0], -1)
         lower, upper = self.lower, self.upper
         if u_min is not None:
-            lower = u_min.to(q.dtype).repeat(1, self.horizon)
-            upper = u_max.to(q.dtype).repeat(1, self.horizon)
+            lower = u_min.to(q.device, q.dtype).repeat(1, self.horizon)
+            upper = u_max.to(q.device, q.dtype).repeat(1, self.horizon)
         U = BoxQPFunction.apply(hessian, q, lower, upper, self.solver, flat)
         self.solves += z0.shape[0]
         self.unconverged += int(self.last_unconverged.sum())

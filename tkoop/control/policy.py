@@ -30,7 +30,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from tkoop.control.mpc import LinearMPC
+from tkoop.control.mpc import LinearMPC, module_device
 from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
 from tkoop.models import ControlAffineKoopmanModel, KoopmanModel, LocalKoopmanModel
 
@@ -48,8 +48,10 @@ class KoopmanMPCPolicy(nn.Module):
                                    f"{on_unconverged!r}")
         self.model = model.eval()
         self.horizon, self.warm_start, self.on_unconverged = horizon, warm_start, on_unconverged
-        self.u_min = torch.as_tensor(u_min, dtype=torch.float64)
-        self.u_max = torch.as_tensor(u_max, dtype=torch.float64)
+        # the MPC runs on the model's device; states arrive and actions leave on the env's
+        self.device = module_device(model)
+        self.u_min = torch.as_tensor(u_min, dtype=torch.float64, device=self.device)
+        self.u_max = torch.as_tensor(u_max, dtype=torch.float64, device=self.device)
         F = Q if F is None else F
         n = model.state_dim
         if isinstance(model, LocalKoopmanModel):
@@ -103,6 +105,10 @@ class KoopmanMPCPolicy(nn.Module):
                                  f"{tuple(reference.shape)}")
         if not torch.isfinite(state).all():
             raise TkoopDataError("the state holds NaN or inf: no action from a broken state")
+        out_device, dev = state.device, self.device
+        state, reference = state.to(dev), reference.to(dev)
+        u_min = None if u_min is None else u_min.to(dev)
+        u_max = None if u_max is None else u_max.to(dev)
         m = self.model
         x_bar = m.normalizer.normalize(state)
         z0 = m.encode_normalized(x_bar).double()
@@ -116,8 +122,8 @@ class KoopmanMPCPolicy(nn.Module):
             last = self._last_action
             u_prev = (last if last is not None and last.shape[0] == n
                       else state[:, :m.action_dim]).double()
-        U = torch.empty(n, self.horizon, m.action_dim, dtype=torch.float64)
-        unconverged = torch.zeros(n, dtype=torch.bool)
+        U = torch.empty(n, self.horizon, m.action_dim, dtype=torch.float64, device=dev)
+        unconverged = torch.zeros(n, dtype=torch.bool, device=dev)
         if isinstance(m, LocalKoopmanModel):
             clusters = m.cluster(x_bar)
             for c in torch.unique(clusters).tolist():
@@ -150,7 +156,7 @@ class KoopmanMPCPolicy(nn.Module):
             U = torch.maximum(torch.minimum(U, hi[:, None]), lo[:, None])
         self._warm = LinearMPC.shift(U)
         self._last_action = U[:, 0].clone()
-        return U[:, 0].to(state.dtype)
+        return U[:, 0].to(out_device, state.dtype)
 
 
 def as_policy_module(policy: KoopmanMPCPolicy) -> TensorDictModule:

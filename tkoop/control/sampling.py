@@ -20,6 +20,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from tkoop.control.mpc import module_device
 from tkoop.errors import TkoopDataError
 
 
@@ -34,9 +35,13 @@ class SamplingMPCPolicy(nn.Module):
         self.model = model.eval()
         self.horizon, self.k, self.iterations, self.elites = horizon, num_candidates, \
             iterations, min(elites, num_candidates)
-        self.u_min, self.u_max = torch.as_tensor(u_min).float(), torch.as_tensor(u_max).float()
+        # rollouts on the model's device; candidates drawn on the CPU generator and moved,
+        # so a seed gives the same candidates on every device
+        self.device = module_device(model)
+        self.u_min = torch.as_tensor(u_min, dtype=torch.float32, device=self.device)
+        self.u_max = torch.as_tensor(u_max, dtype=torch.float32, device=self.device)
         self.q, self.r, self.f = Q, R, Q if F is None else F
-        self.generator = torch.Generator().manual_seed(seed)
+        self.generator = torch.Generator(device="cpu").manual_seed(seed)
         self._mean: torch.Tensor | None = None
 
     def reset(self) -> None:
@@ -56,13 +61,15 @@ class SamplingMPCPolicy(nn.Module):
         if not torch.isfinite(state).all():
             raise TkoopDataError("the state holds NaN or inf: no action from a broken state")
         n, m, h, k = state.shape[0], self.u_min.shape[0], self.horizon, self.k
+        out_device, dev = state.device, self.device
+        state, reference = state.to(dev), reference.to(dev)
         norm = self.model.normalizer
         x0_bar = norm.normalize(state)
         ref_bar = norm.normalize(reference[:, :h]).unsqueeze(1)
         lo, hi = self.u_min.expand(n, m), self.u_max.expand(n, m)
         if u_min is not None:
-            lo = torch.maximum(lo, u_min.to(lo.dtype))
-            hi = torch.minimum(hi, u_max.to(hi.dtype)).maximum(lo)
+            lo = torch.maximum(lo, u_min.to(dev, lo.dtype))
+            hi = torch.minimum(hi, u_max.to(dev, hi.dtype)).maximum(lo)
         lo4, hi4 = lo[:, None, None], hi[:, None, None]  # (N, 1, 1, m)
         span = hi4 - lo4
         best_U, best_cost = None, None
@@ -70,9 +77,10 @@ class SamplingMPCPolicy(nn.Module):
         std = (0.25 * span[:, 0]).expand(n, h, m)
         for iteration in range(self.iterations):
             if iteration == 0 and mean is None:
-                U = lo4 + span * torch.rand(n, k, h, m, generator=self.generator)
+                U = lo4 + span * torch.rand(n, k, h, m, generator=self.generator,
+                                              device="cpu").to(dev)
             else:
-                noise = torch.randn(n, k, h, m, generator=self.generator)
+                noise = torch.randn(n, k, h, m, generator=self.generator, device="cpu").to(dev)
                 U = torch.maximum(torch.minimum(mean.unsqueeze(1) + std.unsqueeze(1) * noise,
                                                 hi4), lo4)
             x_bar = self.model.rollout_normalized(
@@ -90,4 +98,4 @@ class SamplingMPCPolicy(nn.Module):
                 best_U = torch.where(better[:, None, None], candidate, best_U)
                 best_cost = torch.minimum(top, best_cost)
         self._mean = torch.cat([best_U[:, 1:], best_U[:, -1:]], 1)
-        return best_U[:, 0].to(state.dtype)
+        return best_U[:, 0].to(out_device, state.dtype)
