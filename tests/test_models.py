@@ -299,3 +299,15 @@ def test_training_reduces_the_loss_and_retries_a_collapse(tmp_path: pathlib.Path
     result = train_world_model(make, lambda m: Exploding(m), ds, H, cfg, progress=False)
     assert len(result.collapses) == 1 and "collapsed" in result.collapses[0]
     assert result.epochs == 10 and len(result.history) == 10  # J halved
+
+
+def test_training_device_is_checked_and_followed(tmp_path) -> None:
+    from tkoop.training import TrainConfig, resolve_device
+
+    assert resolve_device("cpu") == torch.device("cpu")
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(TkoopConfigError, match="unknown device"):
+        TrainConfig(device="tpu9").validate()
+    if not torch.cuda.is_available():
+        with pytest.raises(TkoopConfigError, match="no CUDA device"):
+            TrainConfig(device="cuda").validate()

@@ -157,7 +157,14 @@ def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
     small = ("rows=[nndm]", "reference_rows=[]", "protocols=[0.0]")
     assert _run(tmp_path, data_dir, *small).returncode == 0
     changed = _run(tmp_path, data_dir, *small, "train.epochs=2")
-    assert changed.returncode != 0 and "train differ" in changed.stderr
+    assert changed.returncode != 0 and "train.epochs differ" in changed.stderr
+    # a run made before an option existed (its settings lack the key) resumes: new options
+    # default to the old behaviour
+    path = tmp_path / "runs" / "settings.json"
+    saved = json.loads(path.read_text())
+    del saved["train"]["device"]
+    path.write_text(json.dumps(saved))
+    assert _run(tmp_path, data_dir, *small).returncode == 0
     more_rows = _run(tmp_path, data_dir, "rows=[nndm,dkuc]", "reference_rows=[]",
                      "protocols=[0.0]")
     assert more_rows.returncode == 0, more_rows.stderr[-2000:]

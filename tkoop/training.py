@@ -38,10 +38,29 @@ class TrainConfig:
     explode_factor: float = 1e3
     minibatches_per_epoch: int | None = None  # None: transitions / (batch_size * H)
     replay_weighting: str = "window"  # window: uniform over windows; trajectory: SliceSampler
+    device: str = "cpu"  # cpu | cuda | cuda:<i> | auto (cuda when available): the model and
+    # its minibatches; the replay buffer stays in host memory
 
     def validate(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0:
             raise TkoopConfigError("epochs, batch_size and lr must be positive")
+        resolve_device(self.device)
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto``: CUDA when available, else the CPU; anything else as torch reads it, with a
+    clear error for a CUDA device on a machine without one."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError as exc:
+        raise TkoopConfigError(f"unknown device {name!r}: use cpu, cuda, cuda:<i> or auto"
+                               ) from exc
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise TkoopConfigError(f"device {name!r} asked for, but torch sees no CUDA device here;"
+                               f" use device=cpu or device=auto")
+    return device
 
 
 @dataclass
@@ -70,9 +89,10 @@ def train_world_model(make_model: Callable[[], nn.Module],
     cfg.validate()
     epochs = cfg.epochs
     collapses: list[str] = []
+    device = resolve_device(cfg.device)
     for attempt in range(cfg.max_retries + 1):
         torch.manual_seed(cfg.seed + attempt)
-        model = make_model()
+        model = make_model().to(device)
         try:
             result = _train_once(model, make_loss(model), dataset, horizon, cfg, epochs,
                                  traj_ids, logger, log_prefix, progress, attempt)
@@ -91,6 +111,7 @@ def train_world_model(make_model: Callable[[], nn.Module],
 def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDataset,
                 horizon: int, cfg: TrainConfig, epochs: int, traj_ids, logger, prefix: str,
                 progress: bool, attempt: int) -> TrainResult:
+    device = resolve_device(cfg.device)
     generator = torch.Generator().manual_seed(cfg.seed + 1000 * attempt)
     buffer = dataset.replay_buffer(horizon + 1, cfg.batch_size, generator=generator,
                                    traj_ids=traj_ids, weighting=cfg.replay_weighting)
@@ -106,7 +127,7 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
     for epoch in bar:
         sums: dict[str, float] = {}
         for _ in range(per_epoch):
-            out = loss_module(buffer.sample())
+            out = loss_module(buffer.sample().to(device))
             total = _loss_total(out)
             value = float(total.detach())
             if not math.isfinite(value):

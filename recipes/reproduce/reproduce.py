@@ -102,6 +102,27 @@ FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir"
              "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
 
 
+def settings_changed(saved: dict, current: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ. A key the saved settings lack is an option added
+    after the run was made, whose default is the old behaviour (new options are added
+    that way), so it does not count; a saved key that is gone does.
+
+    >>> settings_changed({"train": {"lr": 1e-3}}, {"train": {"lr": 1e-3, "device": "cpu"}})
+    []
+    >>> settings_changed({"train": {"lr": 1e-3}, "seed": 0}, {"train": {"lr": 2e-3}})
+    ['seed', 'train.lr']
+    """
+    changed = []
+    for key in sorted(saved):
+        if key not in current:
+            changed.append(prefix + key)
+        elif isinstance(saved[key], dict) and isinstance(current[key], dict):
+            changed += settings_changed(saved[key], current[key], f"{prefix}{key}.")
+        elif saved[key] != current[key]:
+            changed.append(prefix + key)
+    return changed
+
+
 def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
     """Refuses to resume ``runs`` with settings that would change its results (a new model
     size or epoch count would otherwise silently reuse the old checkpoints); adding rows
@@ -111,7 +132,7 @@ def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
     path = runs / "settings.json"
     if path.is_file():
         saved = json.loads(path.read_text())
-        changed = sorted(k for k in set(saved) | set(settings) if saved.get(k) != settings.get(k))
+        changed = settings_changed(saved, settings)
         if changed:
             raise TkoopConfigError(
                 f"{runs} was made with other settings ({', '.join(changed)} differ); choose "

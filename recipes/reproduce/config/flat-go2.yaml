@@ -61,6 +61,8 @@ train:
   lr: 1.0e-3
   seed: ${seed}
   max_retries: 3
+  device: cpu                # cpu | cuda | auto: the world models' training (the MPC follows
+                             # the model's device; the simulation stays on the CPU)
 tracking:
   steps: 200                 # T_sur bound (Section 4.1)
   start_index: 20            # the authors' start
