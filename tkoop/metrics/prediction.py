@@ -42,12 +42,13 @@ def kstep_prediction_error(model: torch.nn.Module, trajectories: list, ks=PAPER_
     x0, x_true, u = torch.stack(starts_x), torch.stack(windows_x), torch.stack(windows_u)
     norm = model.normalizer if normalizer is None else normalizer
     device = next((t.device for t in (*model.parameters(), *model.buffers())), x0.device)
+    at = next((t.device for t in norm.buffers()), x0.device)  # the normalizer's device
     abs_err = []
     for i in range(0, x0.shape[0], batch):  # batches go to the model's device, errors back
         pred = model.predict_states(x0[i:i + batch].to(device), u[i:i + batch].to(device))
-        truth = x_true[i:i + batch].to(device)
-        abs_err.append((norm.normalize(pred.to(truth.dtype)) - norm.normalize(truth)).abs()
-                       .cpu())
+        truth = x_true[i:i + batch].to(at)
+        abs_err.append((norm.normalize(pred.to(at, truth.dtype)) - norm.normalize(truth))
+                       .abs().cpu())
     err = torch.cat(abs_err).mean(0).sum(-1)  # (k_max,): sum over dims, mean over windows
     n_state = x0.shape[-1]
     return {k: float(err[:k].sum() / (k * n_state)) for k in ks}
