@@ -6,6 +6,14 @@ default, so a transition of D_incre weighs as much as one of D(0)), seeded. One 
 ``ceil(transitions / (batch_size * H))`` minibatches, so that each transition is covered
 about once per epoch.
 
+Several processes (``torchrun --nproc_per_node W ...``, ``torch.distributed`` initialised
+by the caller: gloo on CPU, nccl on GPU): every rank draws the same global minibatch of
+``batch_size`` windows from the same seeded sampler and trains on its shard
+``batch[rank::W]`` through :class:`~torch.nn.parallel.DistributedDataParallel`, which
+averages the gradients; as each loss is a mean over its windows, the update equals the
+single-process one on the whole minibatch (up to the order of float sums). Logged losses
+and the collapse test use the mean over ranks, so every rank takes the same decisions.
+
 Collapse handling (Algorithm 1, "halving J while training collapses"): a minibatch whose
 loss is not finite, or exceeds ``explode_factor`` times the first epoch's mean loss, ends
 the attempt; the model is rebuilt from scratch and trained again with half the epochs,
@@ -76,6 +84,39 @@ class TrainingCollapsed(Exception):
     """Internal: one attempt diverged."""
 
 
+def distributed_rank() -> tuple[int, int]:
+    """(rank, world size) when ``torch.distributed`` is initialised, else (0, 1)."""
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+class _Objective(nn.Module):
+    """A loss module as (total, every output stacked): the tensors DDP looks for in the
+    outputs (it does not look inside a TensorDict)."""
+
+    def __init__(self, loss_module: LossModule) -> None:
+        super().__init__()
+        self.loss_module = loss_module
+
+    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
+        out = self.loss_module(batch)
+        keys = list(out.keys())
+        return _loss_total(out), torch.stack([out[k].reshape(()) for k in keys]), keys
+
+
+def _mean_over_ranks(values: torch.Tensor, world: int) -> torch.Tensor:
+    if world > 1:
+        import torch.distributed as dist
+
+        values = values.clone()
+        dist.all_reduce(values)
+        values /= world
+    return values
+
+
 def _loss_total(out) -> torch.Tensor:
     return sum(v for k, v in out.items() if k.startswith("loss_"))
 
@@ -112,6 +153,17 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
                 horizon: int, cfg: TrainConfig, epochs: int, traj_ids, logger, prefix: str,
                 progress: bool, attempt: int) -> TrainResult:
     device = resolve_device(cfg.device)
+    rank, world = distributed_rank()
+    trainer = _Objective(loss_module)
+    if world > 1:
+        if cfg.batch_size % world:
+            raise TkoopConfigError(f"batch_size {cfg.batch_size} (the global minibatch) must be "
+                                   f"a multiple of the {world} processes")
+        from torch.nn.parallel import DistributedDataParallel
+
+        trainer = DistributedDataParallel(
+            trainer, device_ids=[device.index] if device.type == "cuda" else None,
+            find_unused_parameters=True)  # DKRL's GMM parameters take no gradient
     generator = torch.Generator().manual_seed(cfg.seed + 1000 * attempt)
     buffer = dataset.replay_buffer(horizon + 1, cfg.batch_size, generator=generator,
                                    traj_ids=traj_ids, weighting=cfg.replay_weighting)
@@ -127,9 +179,12 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
     for epoch in bar:
         sums: dict[str, float] = {}
         for _ in range(per_epoch):
-            out = loss_module(buffer.sample().to(device))
-            total = _loss_total(out)
-            value = float(total.detach())
+            batch = buffer.sample()  # the global minibatch, the same on every rank
+            if world > 1:
+                batch = batch[rank::world]
+            total, outputs, keys = trainer(batch.to(device))
+            means = _mean_over_ranks(torch.cat([total.detach()[None], outputs.detach()]), world)
+            value = float(means[0])
             if not math.isfinite(value):
                 raise TrainingCollapsed(f"loss {value} at epoch {epoch + 1}")
             if reference is not None and value > cfg.explode_factor * reference:
@@ -139,8 +194,8 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
             total.backward()
             optimizer.step()
             scheduler.step()
-            for key, val in out.items():
-                sums[key] = sums.get(key, 0.0) + float(val.detach())
+            for key, val in zip(keys, means[1:].tolist()):
+                sums[key] = sums.get(key, 0.0) + val
             sums["loss"] = sums.get("loss", 0.0) + value
         row = {k: v / per_epoch for k, v in sums.items()}
         row.update(epoch=epoch + 1, lr=scheduler.get_last_lr()[0])
