@@ -103,3 +103,15 @@ def test_a_clip_with_mismatched_rows_is_refused(tracked, tmp_path) -> None:
         save_clips(tmp_path / "bad.pt", [dataclasses.replace(clip, rows=[short])])
     with pytest.raises(TkoopDataError, match="no saved clip"):
         load_clips(tmp_path / "missing")
+
+
+def test_the_telling_frame_shows_a_failure_beside_a_survivor(tracked) -> None:
+    from tkoop.render import telling_frame
+
+    clip = clip_of({"replay": tracked}, "plain", 0.16, k=2)
+    assert telling_frame([clip], stride=2) == int(0.8 * (STEPS // 2))  # nobody fails
+    failed = dataclasses.replace(clip.rows[0], T_sur=torch.tensor([STEPS - 4, 1]))
+    both = dataclasses.replace(clip, rows=[clip.rows[0], failed])
+    # reference 1: split over states 9..12 (4 states); reference 2: states 2..12 (11), whose
+    # middle is state 7 -> frame (STEPS // 2 + 1) + 7 // 2 at stride 2
+    assert telling_frame([both], stride=2) == (STEPS // 2 + 1) + 7 // 2

@@ -18,6 +18,8 @@ def test_replay_from_the_exact_state_tracks_the_reference() -> None:
     metrics = out["metrics"]
     assert metrics["T_sur"] == 30
     assert metrics["E_JrPE"] < 1e-3 and metrics["E_RPE"] < 1e-3
+    # walking on its feet the whole time: no fall, survival with falls = T_sur
+    assert metrics["fall_share"] == 0 and metrics["T_sur_or_fall"] == 30
     assert out["data"].batch_size == torch.Size([4, 31])
     assert out["valid"].all()
     env.close()

@@ -245,7 +245,8 @@ def render_clips(clips: list[TrackingClip], path: str | os.PathLike, *, width: i
                  progress: bool = True) -> tuple[pathlib.Path, np.ndarray]:
     """Renders ``clips`` one after another into a video at ``path`` (played in real time:
     ``1 / (stride * control_dt)`` frames per second). Returns the written path (``.gif``
-    instead of ``.mp4`` where imageio's ffmpeg plugin is missing) and a middle frame."""
+    instead of ``.mp4`` where imageio's ffmpeg plugin is missing) and a telling frame
+    (:func:`telling_frame`)."""
     from tkoop.robots import load_robot
 
     if not clips:
@@ -266,7 +267,38 @@ def render_clips(clips: list[TrackingClip], path: str | os.PathLike, *, width: i
         bar.close()
     finally:
         renderer.close()
-    return write_video(frames, pathlib.Path(path), fps), frames[len(frames) // 2]
+    pick = telling_frame(clips, stride, references)
+    return write_video(frames, pathlib.Path(path), fps), frames[pick]
+
+
+def telling_frame(clips: list[TrackingClip], stride: int = 2,
+                  references: int | None = None) -> int:
+    """The index of a frame that shows a difference between the rows: the middle of the
+    longest run of states during which some rows have failed and others not (on a tie the
+    later clip, the strongest push being shown last); without one, 80 % into the first
+    reference."""
+    best, start = None, 0  # (run length, clip order, frame index)
+    for c, clip in enumerate(clips):
+        per_ref = clip.steps // stride + 1
+        for k in range(min(references or clip.num_references, clip.num_references)):
+            states = torch.arange(clip.steps + 1)
+            failed = torch.zeros(clip.steps + 1, dtype=torch.long)
+            for row in clip.rows:
+                t_sur = int(row.T_sur[k])
+                if t_sur < clip.steps:
+                    failed += (states >= t_sur + 1).long()
+            split = ((failed > 0) & (failed < len(clip.rows))).tolist() + [False]
+            run = 0
+            for s, on in enumerate(split):
+                if on:
+                    run += 1
+                    continue
+                if run and (best is None or (run, c) >= best[:2]):
+                    middle = s - 1 - run // 2
+                    best = (run, c, start + k * per_ref + middle // stride)
+                run = 0
+        start += min(references or clip.num_references, clip.num_references) * per_ref
+    return best[2] if best else int(0.8 * (clips[0].steps // stride))
 
 
 def write_video(frames: list[np.ndarray], path: pathlib.Path, fps: float) -> pathlib.Path:

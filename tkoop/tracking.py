@@ -44,6 +44,7 @@ from tkoop.envs import LeggedEnv
 from tkoop.envs.kinematics import MjStateLayout, base_kinematics
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics import TrackingTrajectories, tracking_metrics
+from tkoop.metrics.tracking import bootstrap_ci, first_fall
 
 
 @dataclass
@@ -218,6 +219,15 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
                               failed_at=unstable_at)
     metrics = dict(result.summary)
     metrics["unstable_share"] = float((unstable_at < cfg.steps).double().mean())
+    # falls that the joint criterion misses (the base down or tipped while the joints
+    # still follow their targets), and survival counting them too (not the paper's T_sur)
+    fallen_at = first_fall(measured.root_pos, measured.root_quat, env.spec.fall_height)
+    t_sur = result.per_robot["T_sur"].long()
+    with_falls = torch.minimum(t_sur, fallen_at).double()
+    metrics.update(fall_share=float((fallen_at < cfg.steps).double().mean()),
+                   missed_fall_share=float((fallen_at < t_sur).double().mean()),
+                   T_sur_or_fall=float(with_falls.mean()),
+                   T_sur_or_fall_ci=bootstrap_ci(with_falls))
     if counts0 is not None:
         solves, unconverged = (b - a for a, b in zip(counts0, controller.qp_counts()))
         metrics["qp_unconverged_share"] = unconverged / max(solves, 1)

@@ -29,6 +29,7 @@ resamples of the robots, seeded, so the interval is reproducible).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -91,6 +92,29 @@ def _percentile_interval(values: torch.Tensor, index: torch.Tensor, level: float
     tail = (1 - level) / 2
     low, high = torch.quantile(means, torch.tensor([tail, 1 - tail], dtype=torch.float64))
     return [float(low), float(high)]
+
+
+def first_fall(root_pos: torch.Tensor, root_quat: torch.Tensor, fall_height: float,
+               max_tilt_deg: float = 60.0) -> torch.Tensor:
+    """(N, T, 3) root positions and (N, T, 4) quaternions (w, x, y, z) -> (N,) the first
+    step at which the base is below ``fall_height`` [m] or its z axis tilts more than
+    ``max_tilt_deg`` from the vertical (T: never). The paper's T_sur counts joint errors
+    only: a robot lying on its back whose joints still follow their targets survives it.
+
+    >>> import torch
+    >>> pos = torch.tensor([[[0, 0, 0.3]] * 3, [[0, 0, 0.3], [0, 0, 0.1], [0, 0, 0.3]]])
+    >>> upright = torch.tensor([1.0, 0, 0, 0]).expand(2, 3, 4)
+    >>> first_fall(pos, upright, fall_height=0.15).tolist()   # robot 1 drops at step 1
+    [3, 1]
+    >>> on_back = torch.tensor([0.0, 1, 0, 0]).expand(2, 3, 4)   # 180 deg about x
+    >>> first_fall(pos, on_back, fall_height=0.15).tolist()
+    [0, 0]
+    """
+    up_z = 1.0 - 2.0 * (root_quat[..., 1] ** 2 + root_quat[..., 2] ** 2)
+    fallen = (root_pos[..., 2] < fall_height) | (up_z < math.cos(math.radians(max_tilt_deg)))
+    horizon = fallen.shape[1]
+    return torch.where(fallen.any(1), fallen.float().argmax(1),
+                       torch.full(fallen.shape[:1], horizon, dtype=torch.long))
 
 
 def bootstrap_ci(values: torch.Tensor, level: float = 0.95, resamples: int = 2000,
