@@ -141,8 +141,14 @@ def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -
 
 def test_wandb_offline_run_per_method_grouped_by_suite(tmp_path, data_dir) -> None:
     run = _run(tmp_path, data_dir, "rows=[dkuc]", "reference_rows=[]", "protocols=[0.0]",
-               "wandb.enabled=true", "wandb.mode=offline")
+               "wandb.enabled=true", "wandb.mode=offline", "clip.enabled=true",
+               "clip.rows=[dkuc]", "clip.width=48", "clip.height=32", "clip.stride=30")
     assert run.returncode == 0, run.stderr[-3000:]
+    # the clip goes to wandb as a video, in a run of its own
+    clip_runs = list((tmp_path / "runs" / "clip" / "logs").rglob("offline-run-*"))
+    assert clip_runs and list(clip_runs[0].rglob("media/videos/**/*.mp4"))
+    dkuc_runs = list((tmp_path / "runs" / "dkuc" / "logs").rglob("offline-run-*"))
+    assert not list(dkuc_runs[0].rglob("media/videos/**/*.mp4"))  # not in the DKUC run
     runs = list((tmp_path / "runs" / "dkuc" / "logs").rglob("offline-run-*"))
     assert runs, "no offline wandb run was written"
     record = next(runs[0].glob("run-*.wandb")).read_bytes()

@@ -148,6 +148,8 @@ def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
                                   experiment_name=name,
                                   wandb_kwargs={"project": cfg.wandb.project,
                                                 "group": cfg.suite, "mode": cfg.wandb.mode,
+                                                # one run per logger, even in one process
+                                                "reinit": "create_new",
                                                 "config": OmegaConf.to_container(cfg)}))
     return tuple(loggers)
 
@@ -359,8 +361,13 @@ def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: path
         clips.append(clip_of(tracked, "plain" if push == 0 else f"push {push:g} m/s",
                              suite.eps_fail, k))
     loggers = loggers_for(cfg, out / "runs" / "clip", "clip") if cfg.wandb.enabled else ()
-    return write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
-                      stride=int(cfg.clip.stride), loggers=loggers, progress=bool(cfg.progress))
+    written = write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
+                         stride=int(cfg.clip.stride), loggers=loggers,
+                         progress=bool(cfg.progress))
+    for logger in loggers:  # the clip's own wandb run: closed, so its video is written
+        if hasattr(getattr(logger, "experiment", None), "finish"):
+            logger.experiment.finish()
+    return written
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

@@ -1,0 +1,73 @@
+"""Falls that the paper's T_sur does not count, per row, on a reproduction's held-out refs.
+
+    python scripts/falls.py results/flat-go2/cpu/seed0 --pushes 0 2
+
+T_sur ends at the first step whose mean joint error exceeds eps_fail; a robot lying on its
+back whose joints still follow their PD targets keeps "surviving". This tracks the
+held-out references again with Ours' selected model, its T(0), DKUC and the open-loop
+replay (same seed and protocols as the reproduction) and reports, beside T_sur, the share
+of robots that fell (base below the spec's fall height or tilted past 60 degrees), the
+share that fell before their joint failure, and survival counting falls too. Writes
+``<run>/falls.md`` and prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import torch
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
+from reproduce import (  # noqa: E402
+    load_reproduce_config,
+    row_tracker,
+    run_world_models,
+    selected_iteration,
+    suite_of,
+)
+from reproduce_rows import LABELS, ROWS  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", help="a reproduction's out_dir, e.g. results/flat-go2/cpu/seed0")
+    parser.add_argument("--config", default="flat-go2")
+    parser.add_argument("--rows", nargs="+", default=["incremental", "incremental_t0", "dkuc",
+                                                      "replay"])
+    parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 2.0])
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    run = pathlib.Path(args.run).resolve()
+    seed = json.loads((run / "metrics.json").read_text())["seed"]
+    cfg = load_reproduce_config(args.config, [f"seed={seed}", f"out_dir={run}",
+                                              "progress=false"])
+    suite = suite_of(cfg)
+    learners = run_world_models(cfg, suite, run / "runs")  # loads the trained chains
+    lines = ["| row | protocol | T_sur | fell | fell before the joint failure | "
+             "T_sur counting falls |", "|---|---|---|---|---|---|"]
+    for name in args.rows:
+        row = ROWS[name]
+        j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
+        runner, model, controller = row_tracker(cfg, suite, learners, name, j, run / "runs")
+        for push in args.pushes:
+            m = runner.track(model, suite.eval_refs, push, controller)["metrics"]
+            ci, fci = m["T_sur_ci"], m["T_sur_or_fall_ci"]
+            lines.append(f"| {LABELS[name]} | {'plain' if push == 0 else f'push {push:g} m/s'}"
+                         f" | {m['T_sur']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}] | "
+                         f"{m['fall_share']:.3f} | {m['missed_fall_share']:.3f} | "
+                         f"{m['T_sur_or_fall']:.1f} [{fci[0]:.1f}, {fci[1]:.1f}] |")
+            print(lines[-1], flush=True)
+    text = (f"Falls on {suite.eval_refs.shape[0]} held-out references of {run} "
+            f"(`python scripts/falls.py {args.run}`). Fell: base below "
+            f"{suite.robot} fall height or tilted > 60 deg at some step of the 200.\n\n"
+            + "\n".join(lines) + "\n")
+    (run / "falls.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
