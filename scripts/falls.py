@@ -39,12 +39,13 @@ def main() -> None:
     parser.add_argument("--rows", nargs="+", default=["incremental", "incremental_t0", "dkuc",
                                                       "replay"])
     parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 2.0])
+    parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
     args = parser.parse_args()
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()
     seed = json.loads((run / "metrics.json").read_text())["seed"]
     cfg = load_reproduce_config(args.config, [f"seed={seed}", f"out_dir={run}",
-                                              "progress=false"])
+                                              "progress=false", f"threads={args.threads}"])
     suite = suite_of(cfg)
     learners = run_world_models(cfg, suite, run / "runs")  # loads the trained chains
     lines = ["| row | protocol | T_sur | fell | fell before the joint failure | "
