@@ -8,7 +8,7 @@ held-out references again with Ours' selected model, its T(0), DKUC and the open
 replay (same seed and protocols as the reproduction) and reports, beside T_sur, the share
 of robots that fell (base below the spec's fall height or tilted past 60 degrees), the
 share that fell before their joint failure, and survival counting falls too. Writes
-``<run>/falls.md`` and prints it.
+``<run>/falls.md`` (``--out``) and prints it.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ def main() -> None:
                                                       "replay"])
     parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 2.0])
     parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
+    parser.add_argument("--out", default="falls.md", help="file name inside the run folder")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()
@@ -66,7 +67,7 @@ def main() -> None:
             f"(`python scripts/falls.py {args.run}`). Fell: base below "
             f"{suite.robot} fall height or tilted > 60 deg at some step of the 200.\n\n"
             + "\n".join(lines) + "\n")
-    (run / "falls.md").write_text(text)
+    (run / args.out).write_text(text)
     print(text)
 
 
