@@ -5,10 +5,12 @@ MPC (control-aware), or both, evaluated like every row of the reproduction.
     python recipes/mpc_learning/learn.py seed=1 mpc_learning.steps=600
     python recipes/mpc_learning/learn.py rows=[incremental,incremental_cost_and_model]
 
-The reproduction recipe (``recipes/reproduce/reproduce.py``, same configs and ``out_dir``)
-restricted to the rows ``incremental`` (Ours, for comparison), ``incremental_learned_cost``
-and ``incremental_control_aware``, without the reference rows: it reuses the seed's trained
-chain when the reproduction ran first (else it trains it). What is learned
+The reproduction recipe (``recipes/reproduce/reproduce.py``, same configs) restricted to the
+rows ``incremental`` (Ours, for comparison), ``incremental_learned_cost`` and
+``incremental_control_aware``, without the reference rows. It reads and extends the seed's
+reproduction runs (``runs_dir``: trained chains and caches, reused when the reproduction ran
+first, else trained) and writes its tables to ``<seed folder>/mpc_learning/``, so the
+reproduction's own tables are left alone. What is learned
 (``tkoop.control.learning``): diagonal Q, R and the smoothing weight S, positive, so that
 the MPC's first action u_0(x*_i, x*_{i+1..i+H}) matches the recorded action u*_i of the
 increment references (training references only); or A and B (optionally the lifting
@@ -23,7 +25,10 @@ import runpy
 import sys
 
 DEFAULTS = {"rows": "rows=[incremental,incremental_learned_cost,incremental_control_aware]",
-            "reference_rows": "reference_rows=[]"}
+            "reference_rows": "reference_rows=[]",
+            # the seed's own reproduction runs (trained chains, caches); tables apart
+            "runs_dir": "runs_dir=results/${suite}/${scale}/seed${seed}/runs",
+            "out_dir": "out_dir=results/${suite}/${scale}/seed${seed}/mpc_learning"}
 
 if __name__ == "__main__":
     given = {arg.split("=", 1)[0] for arg in sys.argv[1:] if "=" in arg}

@@ -98,7 +98,8 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
 
 
 # config keys that do not change any result: a resumed run may differ in these only
-FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "hydra",
+FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "runs_dir",
+             "hydra",
              "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
 
 
@@ -342,8 +343,8 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
     return results
 
 
-def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: pathlib.Path
-                ) -> dict:
+def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: pathlib.Path,
+                runs: pathlib.Path) -> dict:
     """Tracks the first ``clip.references`` held-out references again with each clip row,
     plain and under the strongest push, and renders them side by side (tkoop.render).
     The plain protocol repeats the evaluation's trajectories; under pushes the kicks after
@@ -356,11 +357,11 @@ def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: path
         tracked = {}
         for name in resolve_clip_rows(list(cfg.clip.rows), plain):
             runner, model, controller = row_tracker(cfg, suite, learners, name,
-                                                    results[name]["iteration"], out / "runs")
+                                                    results[name]["iteration"], runs)
             tracked[LABELS[name]] = runner.track(model, refs, push, controller)
         clips.append(clip_of(tracked, "plain" if push == 0 else f"push {push:g} m/s",
                              suite.eps_fail, k))
-    loggers = loggers_for(cfg, out / "runs" / "clip", "clip") if cfg.wandb.enabled else ()
+    loggers = loggers_for(cfg, runs / "clip", "clip") if cfg.wandb.enabled else ()
     written = write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
                          stride=int(cfg.clip.stride), loggers=loggers,
                          progress=bool(cfg.progress))
@@ -375,7 +376,8 @@ def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.threads))
     root = pathlib.Path(__file__).resolve().parents[2]
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
-    runs = out / "runs"
+    runs = pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
+        else out / "runs"  # models, D_incre, tracking caches (may be another run's)
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
     seconds = {}
@@ -391,7 +393,7 @@ def main(cfg: DictConfig) -> None:
     seconds["tracking"] = time.perf_counter() - start
     if cfg.get("clip") and cfg.clip.enabled:
         start = time.perf_counter()
-        clip = record_clip(cfg, suite, learners, results, out)
+        clip = record_clip(cfg, suite, learners, results, out, runs)
         seconds["clip"] = time.perf_counter() - start
         print(f"clip: {clip['video']} ({seconds['clip']:.0f} s, of which "
               f"{clip['render_seconds']:.0f} s rendering)")

@@ -9,6 +9,7 @@ scale: cpu
 seed: 0
 policy: checkpoints/ppo/flat-go2/policy.pt
 out_dir: results/${suite}/${scale}/seed${seed}
+runs_dir: ${out_dir}/runs    # models, D_incre, tracking caches (another recipe may share them)
 datasets:
   config_name: flat-go2      # recipes/datasets/config/<name>.yaml
   out_dir: data/${suite}/${scale}
