@@ -226,7 +226,7 @@ def fit_through_mpc(loss: MPCImitationLoss, demos: Demonstrations, cfg: Imitatio
         total.backward()
         optimizer.step()
         if step % 10 == 0 or step == cfg.steps - 1:
-            row = {"step": step, "loss_imitation": float(out["loss_imitation"]),
+            row = {"step": step, "loss_imitation": float(out["loss_imitation"].detach()),
                    "action_error": float(out["action_error"]),
                    "loss_kstep": None if kstep is None else float(kstep)}
             history.append(row)
