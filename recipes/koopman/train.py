@@ -2,6 +2,11 @@
 
     python recipes/koopman/train.py                       # Flat-Go2, CPU scale
     python recipes/koopman/train.py methods=[incremental] train.epochs=5
+    torchrun --nproc_per_node 2 recipes/koopman/train.py  # data-parallel (gloo on CPU,
+    torchrun --nproc_per_node 4 recipes/koopman/train.py train.device=cuda  # nccl on GPU)
+
+Under ``torchrun`` every process trains on its shard of each global minibatch
+(``train.batch_size`` windows; tkoop.training) and only rank 0 writes files.
 
 Writes to ``out_dir``: ``models/<method>.pt``, ``kstep.md``, ``kstep.csv``, ``kstep.png``
 and ``metrics.json``. A method whose model file exists is not trained again (delete the
@@ -11,6 +16,7 @@ file to retrain), so an interrupted run picks up at the method it was training.
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 import time
 
@@ -31,7 +37,7 @@ from tkoop.methods import (
 from tkoop.metrics import kstep_prediction_error
 from tkoop.reporting import plot_kstep, write_kstep_table
 from tkoop.rl import load_checkpoint, save_checkpoint
-from tkoop.training import TrainConfig, train_world_model
+from tkoop.training import TrainConfig, distributed_rank, resolve_device, train_world_model
 
 NAMES = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC",
          "dkuc": "DKUC", "nndm": "NNDM"}
@@ -40,6 +46,24 @@ NAMES = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC",
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.threads))
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:  # launched by torchrun
+        import torch.distributed as dist
+
+        device = resolve_device(str(cfg.train.get("device", "cpu")))
+        if device.type == "cuda":
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    try:
+        run(cfg)
+    finally:
+        import torch.distributed as dist
+
+        if dist.is_available() and dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def run(cfg: DictConfig) -> None:
+    writer = distributed_rank()[0] == 0  # only rank 0 writes
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     (out / "models").mkdir(parents=True, exist_ok=True)
     dataset = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.dataset))
@@ -49,7 +73,7 @@ def main(cfg: DictConfig) -> None:
     state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
     method_cfg = MethodConfig(**cfg.model)
     logger = None
-    if cfg.logger.backend:
+    if cfg.logger.backend and writer:
         logger = get_logger(cfg.logger.backend, logger_name=str(out / "logs"),
                             experiment_name=f"koopman-{cfg.suite}-{cfg.scale}",
                             wandb_kwargs={"project": cfg.logger.project, "group": cfg.suite,
@@ -78,12 +102,14 @@ def main(cfg: DictConfig) -> None:
         model.eval()
         epre = kstep_prediction_error(model, held_out, ks=tuple(cfg.ks))
         summary["E_pre"] = {str(k): v for k, v in epre.items()}
-        if not path.is_file():
+        if writer and not path.is_file():
             save_checkpoint(path, model_payload(method, model, summary=summary,
                                                 dataset=str(dataset.path)))
         results[method] = summary
         print(f"{method}: E_pre {json.dumps(summary['E_pre'])} "
               f"({time.perf_counter() - start:.0f} s)")
+    if not writer:
+        return
     write_tables(results, list(cfg.ks), out, f"{cfg.suite} ({cfg.scale} scale)")
     meta = {"suite": cfg.suite, "scale": cfg.scale, "dataset": dataset.describe(),
             "held_out_trajectories": len(held_ids),

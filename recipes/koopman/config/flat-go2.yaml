@@ -24,6 +24,7 @@ train:
   lr: 1.0e-3
   seed: 0
   max_retries: 3
+  device: cpu                # cpu | cuda | auto
 logger:
   backend: csv               # csv | wandb | ""
   project: tkoop
