@@ -14,16 +14,13 @@ It writes to the same ``out_dir`` as the reproduction and resumes like it, so a 
 from __future__ import annotations
 
 import pathlib
-import runpy
 import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
+from with_defaults import run_reproduction  # noqa: E402
 
 DEFAULTS = {"rows": "rows=[incremental]", "reference_rows": "reference_rows=[]",
             "protocols": "protocols=[0.0]"}
 
 if __name__ == "__main__":
-    given = {arg.split("=", 1)[0] for arg in sys.argv[1:] if "=" in arg}
-    extra = [override for key, override in DEFAULTS.items() if key not in given]
-    sys.argv = [sys.argv[0], *extra, *sys.argv[1:]]
-    script = pathlib.Path(__file__).resolve().parents[1] / "reproduce" / "reproduce.py"
-    sys.path.insert(0, str(script.parent))  # its sibling modules, as when run directly
-    runpy.run_path(str(script), run_name="__main__")
+    run_reproduction(DEFAULTS)

@@ -21,8 +21,10 @@ network) on the same loss plus Eq. 6 (``mpc_learning.kstep_weight``). Settings: 
 from __future__ import annotations
 
 import pathlib
-import runpy
 import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
+from with_defaults import run_reproduction  # noqa: E402
 
 DEFAULTS = {"rows": "rows=[incremental,incremental_learned_cost,incremental_control_aware]",
             "reference_rows": "reference_rows=[]",
@@ -31,9 +33,4 @@ DEFAULTS = {"rows": "rows=[incremental,incremental_learned_cost,incremental_cont
             "out_dir": "out_dir=results/${suite}/${scale}/seed${seed}/mpc_learning"}
 
 if __name__ == "__main__":
-    given = {arg.split("=", 1)[0] for arg in sys.argv[1:] if "=" in arg}
-    extra = [override for key, override in DEFAULTS.items() if key not in given]
-    sys.argv = [sys.argv[0], *extra, *sys.argv[1:]]
-    script = pathlib.Path(__file__).resolve().parents[1] / "reproduce" / "reproduce.py"
-    sys.path.insert(0, str(script.parent))  # its sibling modules, as when run directly
-    runpy.run_path(str(script), run_name="__main__")
+    run_reproduction(DEFAULTS)
