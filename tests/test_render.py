@@ -115,3 +115,17 @@ def test_the_telling_frame_shows_a_failure_beside_a_survivor(tracked) -> None:
     # reference 1: split over states 9..12 (4 states); reference 2: states 2..12 (11), whose
     # middle is state 7 -> frame (STEPS // 2 + 1) + 7 // 2 at stride 2
     assert telling_frame([both], stride=2) == (STEPS // 2 + 1) + 7 // 2
+
+
+def test_without_the_ffmpeg_plugin_the_clip_is_a_gif(tmp_path, monkeypatch) -> None:
+    import sys
+
+    from PIL import Image
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import fails as if absent
+    frames = [np.full((16, 24, 3), v, dtype=np.uint8) for v in (0, 100, 200)]
+    path = write_video(frames, tmp_path / "clip.mp4", fps=25.0)
+    assert path.suffix == ".gif" and not (tmp_path / "clip.mp4").exists()
+    with Image.open(path) as gif:
+        assert gif.n_frames == 3 and gif.size == (24, 16)
+        assert gif.info["duration"] == 40  # ms per frame at 25 frames/s

@@ -313,7 +313,7 @@ def write_video(frames: list[np.ndarray], path: pathlib.Path, fps: float) -> pat
         tmp = path.with_name(path.name + ".tmp.gif")
         images = [Image.fromarray(f) for f in frames]
         images[0].save(tmp, save_all=True, append_images=images[1:],
-                       duration=int(round(1000 / fps)), loop=0)
+                       duration=round(1000 / fps), loop=0)
     else:
         tmp = path.with_name(path.stem + ".tmp" + path.suffix)
         even = [f[: f.shape[0] // 2 * 2, : f.shape[1] // 2 * 2] for f in frames]  # yuv420p

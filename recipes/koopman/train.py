@@ -51,7 +51,7 @@ def main(cfg: DictConfig) -> None:
 
         device = resolve_device(str(cfg.train.get("device", "cpu")))
         if device.type == "cuda":
-            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     try:
         run(cfg)
