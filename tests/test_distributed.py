@@ -12,7 +12,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 
 from tkoop.data import DatasetMeta, TrajectoryDataset
-from tkoop.models import KoopmanModel
+from tkoop.models import KoopmanModel, LocalKoopmanModel
 from tkoop.objectives import KoopmanKStepLoss
 from tkoop.training import TrainConfig, train_world_model
 
@@ -41,34 +41,43 @@ class _Counting(KoopmanKStepLoss):
         return super().forward(td)
 
 
-def _train(path: pathlib.Path) -> tuple[list[float], dict, list[int]]:
+def _make(local: bool):
+    if not local:
+        return KoopmanModel(N_STATE, N_ACT, 6, hidden=8, blocks=1)
+    model = LocalKoopmanModel(N_STATE, N_ACT, 6, num_clusters=2, hidden=8, blocks=1)
+    model.gmm.fit(torch.randn(64, N_STATE, generator=torch.Generator().manual_seed(0)))
+    return model  # DKRL: its inherited A and B take no gradient
+
+
+def _train(path: pathlib.Path, local: bool = False) -> tuple[list[float], dict, list[int]]:
     ds = TrajectoryDataset.load(path)
     torch.set_num_threads(1)
     cfg = TrainConfig(epochs=3, batch_size=8, seed=0)
     _Counting.seen = []
-    result = train_world_model(
-        lambda: KoopmanModel(N_STATE, N_ACT, 6, hidden=8, blocks=1),
-        lambda m: _Counting(m), ds, H, cfg, progress=False)
+    result = train_world_model(lambda: _make(local), lambda m: _Counting(m), ds, H, cfg,
+                               progress=False)
     return [row["loss"] for row in result.history], result.model.state_dict(), _Counting.seen
 
 
-def _worker(rank: int, world: int, data: str, init: str, out: str) -> None:
+def _worker(rank: int, world: int, data: str, init: str, out: str, local: bool) -> None:
     dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world)
     try:
-        losses, weights, seen = _train(pathlib.Path(data))
+        losses, weights, seen = _train(pathlib.Path(data), local)
         torch.save({"losses": losses, "weights": weights, "seen": seen}, f"{out}.{rank}")
     finally:
         dist.destroy_process_group()
 
 
 @pytest.mark.skipif(not dist.is_available(), reason="torch.distributed is not built in")
-def test_two_processes_match_one_with_the_same_global_batch(tmp_path) -> None:
+@pytest.mark.parametrize("local", [False, True], ids=["koopman", "dkrl"])
+def test_two_processes_match_one_with_the_same_global_batch(tmp_path, local) -> None:
     _dataset(tmp_path / "data")
-    want_losses, want_weights, seen = _train(tmp_path / "data")
+    want_losses, want_weights, seen = _train(tmp_path / "data", local)
     assert set(seen) == {8}
     init = f"file://{tmp_path / 'rendezvous'}"
     os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
-    mp.spawn(_worker, args=(2, str(tmp_path / "data"), init, str(tmp_path / "out")), nprocs=2)
+    mp.spawn(_worker, args=(2, str(tmp_path / "data"), init, str(tmp_path / "out"), local),
+             nprocs=2)
     for rank in range(2):
         got = torch.load(tmp_path / f"out.{rank}", weights_only=False)
         assert set(got["seen"]) == {4} and len(got["seen"]) == len(seen)  # a half each

@@ -1,0 +1,120 @@
+"""One process against two on this machine: Koopman training and legged-env collection.
+
+    python benchmarks/scaling.py                      # defaults: Go2-sized model, 512 robots
+    python benchmarks/scaling.py --steps 20 --robots 64 --sim-steps 20   # quick
+
+Training: the same KoopmanModel (n' = 35, m = 12, ResNet 256 x 3, n = 384) and global
+minibatch (``--batch`` windows of H + 1 = 17 steps) trained by one process with 2 torch
+threads, then by two processes (torch.distributed, gloo) with 1 thread each, each on half of
+every minibatch (tkoop.training); rate = windows per second of wall time, after a warm-up.
+Collection: ``--robots`` Go2 robots stepped with random joint targets by one LeggedEnv with 2
+physics threads, then by two processes with half the robots and 1 thread each; rate =
+robot control steps per second. The last line is JSON with both rates per setting and the
+ratios (two processes / one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import tempfile
+import time
+
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+
+def _train_rate(data: str, steps: int, batch: int, warmup: int) -> float:
+    from tkoop.data import TrajectoryDataset
+    from tkoop.models import KoopmanModel
+    from tkoop.objectives import KoopmanKStepLoss
+    from tkoop.training import TrainConfig, train_world_model
+
+    ds = TrajectoryDataset.load(data)
+    cfg = TrainConfig(epochs=1, batch_size=batch, minibatches_per_epoch=warmup, seed=0)
+    make = lambda: KoopmanModel(35, 12, 384, hidden=256, blocks=3)  # noqa: E731
+    train_world_model(make, KoopmanKStepLoss, ds, 16, cfg, progress=False)  # warm-up
+    cfg = TrainConfig(epochs=1, batch_size=batch, minibatches_per_epoch=steps, seed=0)
+    start = time.perf_counter()
+    train_world_model(make, KoopmanKStepLoss, ds, 16, cfg, progress=False)
+    return steps * batch / (time.perf_counter() - start)
+
+
+def _sim_rate(robots: int, steps: int, threads: int) -> float:
+    from tkoop.envs import LeggedEnv
+
+    env = LeggedEnv("go2", num_envs=robots, seed=0, num_threads=threads)
+    td = env.reset()
+    low, high = torch.as_tensor(env.robot.u_min), torch.as_tensor(env.robot.u_max)
+    g = torch.Generator().manual_seed(0)
+    actions = [low + (high - low) * torch.rand(robots, low.numel(), generator=g)
+               for _ in range(steps)]
+    env.step(td.set("action", actions[0].float()))  # warm-up
+    start = time.perf_counter()
+    for action in actions:
+        td = env.step(td.set("action", action.float()))["next"]
+    env.close()
+    return robots * steps / (time.perf_counter() - start)
+
+
+def _worker(rank: int, world: int, kind: str, args: dict, init: str, out: str) -> None:
+    torch.set_num_threads(1)
+    if kind == "train":
+        dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world)
+        try:
+            rate = _train_rate(args["data"], args["steps"], args["batch"], args["warmup"])
+        finally:
+            dist.destroy_process_group()
+    else:
+        dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world)
+        dist.barrier()  # both start stepping together
+        rate = _sim_rate(args["robots"] // world, args["sim_steps"], 1)
+        dist.destroy_process_group()
+    pathlib.Path(f"{out}.{rank}").write_text(json.dumps(rate))
+
+
+def _two(kind: str, args: dict, tmp: pathlib.Path) -> float:
+    """The rate of two processes together (training: windows of the global batch per
+    second, the slower rank; collection: the sum of both ranks' robot steps per second)."""
+    init = f"file://{tmp / f'rendezvous-{kind}'}"
+    mp.spawn(_worker, args=(2, kind, args, init, str(tmp / kind)), nprocs=2)
+    rates = [json.loads((tmp / f"{kind}.{r}").read_text()) for r in range(2)]
+    return min(rates) if kind == "train" else sum(rates)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=60, help="training minibatches")
+    parser.add_argument("--warmup", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=100, help="global minibatch (windows)")
+    parser.add_argument("--robots", type=int, default=512)
+    parser.add_argument("--sim-steps", type=int, default=100)
+    args = vars(parser.parse_args())
+    os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
+    from koopman_train import synthetic_dataset  # the same synthetic trajectories
+
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = pathlib.Path(tmp_name)
+        synthetic_dataset(str(tmp / "data"), trajectories=256, length=101)
+        args["data"] = str(tmp / "data")
+        torch.set_num_threads(2)
+        train_one = _train_rate(args["data"], args["steps"], args["batch"], args["warmup"])
+        train_two = _two("train", args, tmp)
+        sim_one = _sim_rate(args["robots"], args["sim_steps"], 2)
+        sim_two = _two("sim", args, tmp)
+    result = {"benchmark": "scaling", "cores": os.cpu_count(),
+              "train_windows_per_s": {"1 process x 2 threads": round(train_one, 1),
+                                      "2 processes x 1 thread": round(train_two, 1)},
+              "train_ratio": round(train_two / train_one, 3),
+              "sim_robot_steps_per_s": {"1 process x 2 threads": round(sim_one, 1),
+                                        "2 processes x 1 thread": round(sim_two, 1)},
+              "sim_ratio": round(sim_two / sim_one, 3),
+              "args": {k: v for k, v in args.items() if k != "data"}}
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
