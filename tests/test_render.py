@@ -129,3 +129,20 @@ def test_without_the_ffmpeg_plugin_the_clip_is_a_gif(tmp_path, monkeypatch) -> N
     with Image.open(path) as gif:
         assert gif.n_frames == 3 and gif.size == (24, 16)
         assert gif.info["duration"] == 40  # ms per frame at 25 frames/s
+
+
+def test_a_recipe_without_rendering_stops_before_its_work(tmp_path) -> None:
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    env = {**os.environ, "MUJOCO_GL": "disable"}  # no GL context can be made
+    run = subprocess.run([sys.executable, str(root / "recipes/reproduce/reproduce.py"),
+                          f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path}/hydra",
+                          f"datasets.out_dir={tmp_path}/data"], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode != 0 and "offscreen rendering failed" in run.stderr
+    assert "clip.enabled=false" in run.stderr
+    assert not (tmp_path / "data").exists()  # nothing was built or trained

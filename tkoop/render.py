@@ -148,6 +148,14 @@ def load_clips(path: str | os.PathLike) -> list[TrackingClip]:
     return clips
 
 
+def check_rendering() -> None:
+    """Raises :class:`~tkoop.errors.TkoopConfigError` now if offscreen rendering cannot work
+    here, so that a recipe stops before its work rather than at its clip."""
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/>"
+                                           "</worldbody></mujoco>")
+    ClipRenderer(model, 16, 16).close()
+
+
 class ClipRenderer:
     """Renders panels of ``model`` (one MjData per panel and one for the ghost)."""
 

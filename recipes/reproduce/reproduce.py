@@ -47,7 +47,7 @@ from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
-from tkoop.render import clip_of, resolve_clip_rows, write_clip
+from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
 from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
@@ -380,6 +380,8 @@ def main(cfg: DictConfig) -> None:
         else out / "runs"  # models, D_incre, tracking caches (may be another run's)
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
+    if cfg.get("clip") and cfg.clip.enabled:
+        check_rendering()  # before the work, not after it
     seconds = {}
     start = time.perf_counter()
     build_datasets(cfg, root)

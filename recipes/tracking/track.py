@@ -22,7 +22,7 @@ from omegaconf import DictConfig
 
 from tkoop.data import TrajectoryDataset
 from tkoop.methods import load_model
-from tkoop.render import clip_of, resolve_clip_rows, write_clip
+from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
 from tkoop.reporting import plot_joint_tracking, write_tracking_table
 from tkoop.rl import load_checkpoint
 from tkoop.rl.ppo import load_walking_policy
@@ -59,6 +59,8 @@ def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.threads))
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     out.mkdir(parents=True, exist_ok=True)
+    if cfg.get("clip") and cfg.clip.enabled:
+        check_rendering()  # before the work, not after it
     refs_ds = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.references))
     spec = get_robot_spec(refs_ds.meta.robot)
     eps_fail = cfg.eps_fail or spec.failure_threshold(refs_ds.meta.terrain)
