@@ -3,6 +3,9 @@
     python recipes/datasets/build.py                                  # Flat-Go2, CPU scale
     python recipes/datasets/build.py --config-name flat-go2-paper     # the paper's counts
     python recipes/datasets/build.py initial.num_trajectories=512 out_dir=/tmp/d
+    python recipes/datasets/build.py collection.backend=process collection.workers=4
+    python recipes/datasets/build.py collection.backend=ray \
+        'collection.ray_init_config={address: auto}'           # across a Ray cluster
 
 Writes ``<out_dir>/initial`` and ``<out_dir>/references`` (see tkoop.data.dataset) and
 prints their sizes as JSON last. An existing dataset is kept (delete it to rebuild).
@@ -20,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tkoop.data import DatasetMeta, TrajectoryDataset, file_sha256
 from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
+from tkoop.data.parallel import collect_sharded
 from tkoop.rl.ppo import load_walking_policy, make_env
 
 
@@ -33,23 +37,39 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
     env_cfg = dict(policy_cfg["env"], num_envs=part.num_envs,
                    max_episode_steps=part.length + 10)
     seed = int(cfg.seed) + (0 if kind == "initial" else 1000)
-    env = make_env(env_cfg, seed=seed, resample_interval_s=None)
-    run = collect_walking_trajectories(env, actor, part.num_trajectories, part.length,
-                                       exploration=part.exploration)
+    collection = cfg.get("collection", {"backend": "rollout"})
+    if collection["backend"] == "rollout":
+        env = make_env(env_cfg, seed=seed, resample_interval_s=None)
+        run = collect_walking_trajectories(env, actor, part.num_trajectories, part.length,
+                                           exploration=part.exploration)
+        robot, terrain, layout, action_dim = (env.spec.name, env.terrain, env.layout.to_dict(),
+                                              env.spec.num_joints)
+        env.close()
+    else:
+        run = collect_sharded(env_cfg, actor, part.num_trajectories, part.length, seed=seed,
+                              robots_per_shard=part.num_envs,
+                              workers=int(collection["workers"]),
+                              backend=collection["backend"], exploration=part.exploration,
+                              ray_init_config=collection.get("ray_init_config"))
+        probe = make_env(dict(env_cfg, num_envs=1), seed=seed, resample_interval_s=None)
+        robot, terrain, layout, action_dim = (probe.spec.name, probe.terrain,
+                                              probe.layout.to_dict(), probe.spec.num_joints)
+        probe.close()
     extra = {}
     if kind == "references":
         run.set("state_noisy", add_reference_noise(run["state"], part.noise, part.noise_seed))
         extra = {"noise": part.noise, "noise_seed": part.noise_seed}
-    meta = DatasetMeta(kind=kind, robot=env.spec.name, terrain=env.terrain,
-                       state_layout=env.layout.to_dict(), action_dim=env.spec.num_joints,
+    meta = DatasetMeta(kind=kind, robot=robot, terrain=terrain, state_layout=layout,
+                       action_dim=action_dim,
                        scale=cfg.scale, seed=seed, policy_sha256=policy_sha,
                        extra={**extra, "length": part.length, "exploration": part.exploration,
-                              "policy": str(cfg.policy)})
+                              "policy": str(cfg.policy),
+                              "collection": OmegaConf.to_container(cfg.collection)
+                              if "collection" in cfg else {"backend": "rollout"}})
     capacity = run.numel() * int(part.get("capacity_factor", 1))
     dataset = TrajectoryDataset.create(path, meta, run[0, 0], capacity=capacity)
     dataset.extend(run)
     dataset.update_statistics()
-    env.close()
     return dataset
 
 

@@ -36,7 +36,6 @@ terminated and counted in :attr:`LeggedEnv.unstable_resets`; the others go on.
 from __future__ import annotations
 
 import math
-import os
 
 import mujoco
 import numpy as np
@@ -73,7 +72,8 @@ class LeggedEnv(EnvBase):
         config: :class:`LeggedEnvConfig`.
         model_path: a model file (Menagerie robots) or URDF path/URL (ANYmal D)
             to use instead of the default source.
-        num_threads: physics threads (default: all cores, at most N).
+        num_threads: physics threads (default: ``torch.get_num_threads()``, which is all
+            cores unless a recipe's ``threads`` lowers it; at most N).
 
     Example:
         >>> env = LeggedEnv("go2", num_envs=2)
@@ -110,7 +110,7 @@ class LeggedEnv(EnvBase):
         self._mj = MjStateLayout(self._nq, self._nv)  # offsets inside the full physics state
         self._qpos, self._qvel = self._mj.qpos, self._mj.qvel
         self._height_column = self.layout.slices()["base_height"].start
-        threads = num_threads or min(num_envs, os.cpu_count() or 1)
+        threads = num_threads or min(num_envs, torch.get_num_threads())
         self._pool = rollout.Rollout(nthread=threads)
         self._datas = [mujoco.MjData(model) for _ in range(threads)]
         self._models = [model] * num_envs  # skip_checks needs one model per robot

@@ -5,6 +5,10 @@ scale: paper
 policy: checkpoints/ppo/flat-go2/policy.pt
 out_dir: data/${suite}/${scale}
 seed: 1
+collection:                   # shards of num_envs robots over worker processes (flat-go2.yaml)
+  backend: process
+  workers: 4
+  ray_init_config: {}
 initial:
   num_trajectories: 60000
   length: 100                 # l_init (Table 5, flat); slices of H + 1 = 17 are drawn at train time

@@ -6,6 +6,14 @@ scale: cpu
 policy: checkpoints/ppo/flat-go2/policy.pt
 out_dir: data/${suite}/${scale}
 seed: 1
+collection:                   # how the walking policy's rollouts are run
+  backend: rollout            # rollout: one env, its RNG running on from round to round (the
+                              # datasets so far); direct | process | ray: shards of num_envs
+                              # robots, each seeded seed + k, on TorchRL collectors (one process,
+                              # a MultiSyncCollector, a RayCollector); the same trajectories
+                              # for any number of workers (tkoop.data.parallel)
+  workers: 2                  # shards run at once (process, ray)
+  ray_init_config: {}         # ray.init kwargs, e.g. {address: auto} to join a cluster
 initial:
   num_trajectories: 4096
   length: 100                 # l_init (Table 5, flat); slices of H + 1 = 17 are drawn at train time

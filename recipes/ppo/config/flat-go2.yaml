@@ -59,4 +59,4 @@ checkpoint:
   resume: true
 init_from: null                # a policy.pt to fine-tune from (its actor and observation
                                # statistics; critic and optimiser start fresh); last.pt wins
-threads: 2                     # torch intra-op threads (the physics pool uses all cores)
+threads: 2                     # torch intra-op threads and physics threads (cores used)
