@@ -231,3 +231,42 @@ def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
     # the learned cost was tracked with: its plain row differs from Ours' (other weights)
     assert rows["incremental_learned_cost"]["tracking"]["0.0"] != rows["incremental"][
         "tracking"]["0.0"]
+
+
+def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> None:
+    """A retrain row with the chain's own settings rebuilds the chain's model bit for bit
+    (so a row that changes one setting isolates that setting); another training seed
+    does not."""
+    import torch
+
+    run = _run(tmp_path, data_dir, "rows=[incremental]", "reference_rows=[]",
+               "protocols=[0.0]", "algorithm.max_iterations=1")
+    assert run.returncode == 0, run.stderr[-3000:]
+    config = tmp_path / "diagnose-config"
+    config.mkdir()
+    overrides = [f"out_dir={tmp_path}", f"datasets.out_dir={data_dir}", *TINY,
+                 "rows=[incremental]", "algorithm.max_iterations=1"]
+    (config / "tiny.yaml").write_text(json.dumps({
+        "reproduce_config": "flat-go2", "reproduce_overrides": overrides,
+        "out_dir": str(tmp_path / "diagnosis"), "protocols": [0.0], "increment_windows": 4,
+        "only": None, "threads": 1,
+        "rows": {"t1": {"model": "incremental/models/T1.pt"},
+                 "t1_same": {"retrain": {"chain": "incremental", "iteration": 1}},
+                 "t1_seed": {"retrain": {"chain": "incremental", "iteration": 1},
+                             "overrides": {"train.seed": 1001}}},
+        "hydra": {"run": {"dir": str(tmp_path / "diagnosis" / "hydra")}}}))
+    diagnose = subprocess.run([sys.executable, str(ROOT / "recipes/diagnose/diagnose.py"),
+                               "--config-path", str(config), "--config-name", "tiny"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert diagnose.returncode == 0, diagnose.stderr[-3000:]
+    weights = {name: load_checkpoint(tmp_path / "diagnosis" / "models" / f"{name}.pt")[
+        "state_dict"] for name in ("t1_same", "t1_seed")}
+    chain = load_checkpoint(tmp_path / "runs" / "incremental" / "models" / "T1.pt")["state_dict"]
+    assert all(torch.equal(chain[k], weights["t1_same"][k]) for k in chain)
+    assert any(not torch.equal(chain[k], weights["t1_seed"][k]) for k in chain)
+    rows = {name: json.loads((tmp_path / "diagnosis" / "rows" / f"{name}.json").read_text())
+            for name in ("t1", "t1_same", "t1_seed")}
+    assert rows["t1_same"]["tracking"] == rows["t1"]["tracking"]
+    assert rows["t1_same"]["E_pre"] == rows["t1"]["E_pre"]
+    table = (tmp_path / "diagnosis" / "diagnosis.md").read_text()
+    assert "incremental T(1) retrained: train.seed=1001" in table

@@ -5,7 +5,11 @@
 
 Each row names a trained model (a checkpoint of the reproduction's run folder, e.g.
 ``incremental/models/T0.pt``) and dotted overrides of the reproduction's config (controller
-side: ``tracking.bounds``, ``control.S``, ``tracking.reference_key``, ...). Every row tracks
+side: ``tracking.bounds``, ``control.S``, ``tracking.reference_key``, ...), or retrains one
+iteration of a chain on that iteration's own D(j) and latent size with the overrides applied
+to the training (``retrain: {chain: incremental, iteration: 1}`` with ``train.seed``,
+``normalization``, ``train.replay_weighting``, ``train.epochs``, ...; the model is saved in
+``out_dir/models/<row>.pt``). Every row tracks
 the same references with the same seeds: the held-out evaluation references under each of
 ``protocols`` and the increment windows (plain), which are the set to choose settings on
 (the evaluation references only report). Per row: T_sur with its 95 % bootstrap interval,
@@ -29,12 +33,14 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
-from reproduce import load_reproduce_config, runner_for, suite_of  # noqa: E402
+from reproduce import chain_learner, load_reproduce_config, runner_for, suite_of  # noqa: E402
+from reproduce_rows import CHAINS  # noqa: E402
 
 from tkoop.data.dataset import write_json_atomic  # noqa: E402
-from tkoop.methods import load_model  # noqa: E402
+from tkoop.errors import TkoopConfigError  # noqa: E402
+from tkoop.methods import load_model, model_payload  # noqa: E402
 from tkoop.metrics import kstep_prediction_error  # noqa: E402
-from tkoop.rl import load_checkpoint  # noqa: E402
+from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
 from tkoop.tracking import replay_controller  # noqa: E402
 
 
@@ -46,19 +52,46 @@ def box_center_controller(td) -> torch.Tensor:
 CONTROLLERS = {"replay": replay_controller, "box_center": box_center_controller}
 
 
+def retrained(base: DictConfig, cfg: DictConfig, suite, runs: pathlib.Path, spec: DictConfig,
+              path: pathlib.Path) -> torch.nn.Module:
+    """Iteration ``spec.iteration`` of chain ``spec.chain``, trained again on its own D(j)
+    with ``cfg``'s training settings (``base``: the reproduction's, which made the chain)."""
+    if path.is_file():
+        return load_model(load_checkpoint(path))
+    learners: dict = {}
+    if spec.chain != "incremental":  # the ablations start from Algorithm 1's T(0)
+        learners["incremental"] = chain_learner(base, suite, runs, "incremental", {})
+    learner = chain_learner(base, suite, runs, str(spec.chain), learners)
+    j = int(spec.iteration)
+    if j >= len(learner.records):
+        raise TkoopConfigError(f"chain {spec.chain} has {len(learner.records)} iteration(s) in "
+                               f"{runs}: run the reproduction first")
+    data, ids = learner.training_data(j)
+    method = CHAINS[str(spec.chain)].method
+    model, summary = runner_for(cfg, suite, method).train(learner.records[j].latent_dim, data,
+                                                          ids, iteration=j)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(path, {**model_payload(method, model), "summary": summary})
+    return model
+
+
 def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protocols: list,
-            ks: tuple[int, ...], increment_windows: int) -> dict:
+            ks: tuple[int, ...], increment_windows: int, model_path: pathlib.Path) -> dict:
     cfg = OmegaConf.merge(base, OmegaConf.from_dotlist(
         [f"{k}={v}" for k, v in (row.get("overrides") or {}).items()]))
     method = str(row.get("method", "incremental"))
     controller = CONTROLLERS[row.controller] if row.get("controller") else None
     model, epre = None, {}
     if controller is None:
-        model = load_model(load_checkpoint(runs / row.model)).eval()
+        model = (retrained(base, cfg, suite, runs, row.retrain, model_path)
+                 if row.get("retrain") else load_model(load_checkpoint(runs / row.model)))
+        model.eval()
         epre = kstep_prediction_error(model, suite.held_out, ks=ks, normalizer=suite.normalizer)
     runner = runner_for(cfg, suite, method)
-    out = {"model": str(row.get("model") or row.controller), "method": method,
-           "overrides": OmegaConf.to_container(row.get("overrides") or {}),
+    source = (f"{row.retrain.chain} T({row.retrain.iteration}) retrained"
+              if row.get("retrain") else row.get("model") or row.controller)
+    out = {"model": str(source), "method": method,
+           "overrides": (OmegaConf.to_container(row.overrides) if row.get("overrides") else {}),
            "E_pre": {str(k): float(v) for k, v in epre.items()}, "tracking": {}}
     start = time.perf_counter()
     for push in protocols:
@@ -120,7 +153,8 @@ def main(cfg: DictConfig) -> None:
             results[name] = json.loads(path.read_text())
         elif name in names:
             results[name] = run_row(base, suite, runs, cfg.rows[name], list(cfg.protocols),
-                                    tuple(base.ks), int(cfg.increment_windows))
+                                    tuple(base.ks), int(cfg.increment_windows),
+                                    out / "models" / f"{name}.pt")
             write_json_atomic(path, results[name])
         else:
             continue

@@ -188,37 +188,45 @@ def track_increment_refs(cfg: DictConfig) -> str:
     return mode
 
 
-def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
-    learners = {}
+def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
+                  learners: dict) -> IncrementalLearner:
+    """The :class:`IncrementalLearner` of chain ``name`` in ``runs / name`` (resumes its
+    state; ``learners``: the chains made before, for Algorithm 1's shared T(0))."""
+    chain = CHAINS[name]
     every = track_increment_refs(cfg) == "all"
     max_iterations = int(cfg.algorithm.max_iterations)
     stop = bool(cfg.algorithm.get("stop_at_convergence", False))
+    iterations = max_iterations if chain.iterate else 0
+    if stop and chain.iterate and name != "incremental" and "incremental" in learners:
+        iterations = len(learners["incremental"].records) - 1  # equal iteration counts
+    # stop_at_convergence false: every chain runs all its increments and TrackConverge
+    # is applied when selecting; true: Algorithm 1's chain stops at TrackConverge
+    patience = int(cfg.algorithm.patience) if stop and name == "incremental" \
+        else max_iterations + 1
+    inc = IncrementalConfig(latent_dim=int(cfg.model.latent_dim),
+                            latent_increment=int(cfg.algorithm.latent_increment),
+                            max_iterations=iterations,
+                            data_increment=chain.data_increment,
+                            dimension_increment=chain.dimension_increment,
+                            min_improvement=float(cfg.algorithm.min_improvement),
+                            patience=patience)
+    runner = runner_for(cfg, suite, chain.method)
+    learner = IncrementalLearner(
+        runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
+        track=runner.track_increment_refs, evaluate=runner.evaluate,
+        save_model=lambda model, summary, m=chain.method: model_payload(m, model),
+        load_model=load_model, loggers=loggers_for(cfg, runs / name, name), name=name,
+        track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
+                                "track_converge" for r in cfg.rows))
+    if name != "incremental" and chain.iterate and "incremental" in learners:
+        learner.bootstrap(learners["incremental"], iterations=1)
+    return learner
+
+
+def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
+    learners = {}
     for name in chains_needed(cfg):
-        chain = CHAINS[name]
-        iterations = max_iterations if chain.iterate else 0
-        if stop and chain.iterate and name != "incremental" and "incremental" in learners:
-            iterations = len(learners["incremental"].records) - 1  # equal iteration counts
-        # stop_at_convergence false: every chain runs all its increments and TrackConverge
-        # is applied when selecting; true: Algorithm 1's chain stops at TrackConverge
-        patience = int(cfg.algorithm.patience) if stop and name == "incremental" \
-            else max_iterations + 1
-        inc = IncrementalConfig(latent_dim=int(cfg.model.latent_dim),
-                                latent_increment=int(cfg.algorithm.latent_increment),
-                                max_iterations=iterations,
-                                data_increment=chain.data_increment,
-                                dimension_increment=chain.dimension_increment,
-                                min_improvement=float(cfg.algorithm.min_improvement),
-                                patience=patience)
-        runner = runner_for(cfg, suite, chain.method)
-        learner = IncrementalLearner(
-            runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
-            track=runner.track_increment_refs, evaluate=runner.evaluate,
-            save_model=lambda model, summary, m=chain.method: model_payload(m, model),
-            load_model=load_model, loggers=loggers_for(cfg, runs / name, name), name=name,
-            track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
-                                    "track_converge" for r in cfg.rows))
-        if name != "incremental" and chain.iterate and "incremental" in learners:
-            learner.bootstrap(learners["incremental"], iterations=1)
+        learner = chain_learner(cfg, suite, runs, name, learners)
         start = time.perf_counter()
         learner.run()
         print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
