@@ -9,8 +9,12 @@ threads, then by two processes (torch.distributed, gloo) with 1 thread each, eac
 every minibatch (tkoop.training); rate = windows per second of wall time, after a warm-up.
 Collection: ``--robots`` Go2 robots stepped with random joint targets by one LeggedEnv with 2
 physics threads, then by two processes with half the robots and 1 thread each; rate =
-robot control steps per second. The last line is JSON with both rates per setting and the
-ratios (two processes / one).
+robot control steps per second. Walking-policy collection
+(:func:`tkoop.data.parallel.collect_sharded`, the Flat-Go2 policy): ``--shards`` shards of
+``--shard-robots`` robots for ``--length`` steps by one process (TorchRL ``Collector``), then
+by two worker processes (``MultiSyncCollector``), worker start-up included; rate = robot
+steps per second. The last line is JSON with the rates per setting and the ratios (two
+processes / one).
 """
 
 from __future__ import annotations
@@ -60,6 +64,20 @@ def _sim_rate(robots: int, steps: int, threads: int) -> float:
     return robots * steps / (time.perf_counter() - start)
 
 
+def _collect_rate(shards: int, robots: int, length: int, workers: int) -> float:
+    from tkoop.data.parallel import collect_sharded
+    from tkoop.rl.ppo import load_walking_policy
+
+    policy = pathlib.Path(__file__).resolve().parents[1] / "checkpoints/ppo/flat-go2/policy.pt"
+    actor, blob = load_walking_policy(str(policy))
+    start = time.perf_counter()
+    # a walking policy barely falls: asking for 90 % of the robots runs all the shards
+    collect_sharded(blob["config"]["env"], actor, int(0.9 * shards * robots), length, seed=0,
+                    robots_per_shard=robots, workers=workers,
+                    backend="direct" if workers == 1 else "process", progress=False)
+    return shards * robots * (length + 1) / (time.perf_counter() - start)
+
+
 def _worker(rank: int, world: int, kind: str, args: dict, init: str, out: str) -> None:
     torch.set_num_threads(1)
     if kind == "train":
@@ -92,6 +110,9 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=100, help="global minibatch (windows)")
     parser.add_argument("--robots", type=int, default=512)
     parser.add_argument("--sim-steps", type=int, default=100)
+    parser.add_argument("--shards", type=int, default=4, help="collection shards")
+    parser.add_argument("--shard-robots", type=int, default=256)
+    parser.add_argument("--length", type=int, default=100, help="collected trajectory steps")
     args = vars(parser.parse_args())
     os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
     from koopman_train import synthetic_dataset  # the same synthetic trajectories
@@ -105,6 +126,9 @@ def main() -> None:
         train_two = _two("train", args, tmp)
         sim_one = _sim_rate(args["robots"], args["sim_steps"], 2)
         sim_two = _two("sim", args, tmp)
+        collect_one = _collect_rate(args["shards"], args["shard_robots"], args["length"], 1)
+        torch.set_num_threads(1)  # the main process only gathers; each worker steps one core
+        collect_two = _collect_rate(args["shards"], args["shard_robots"], args["length"], 2)
     result = {"benchmark": "scaling", "cores": os.cpu_count(),
               "train_windows_per_s": {"1 process x 2 threads": round(train_one, 1),
                                       "2 processes x 1 thread": round(train_two, 1)},
@@ -112,6 +136,9 @@ def main() -> None:
               "sim_robot_steps_per_s": {"1 process x 2 threads": round(sim_one, 1),
                                         "2 processes x 1 thread": round(sim_two, 1)},
               "sim_ratio": round(sim_two / sim_one, 3),
+              "collect_robot_steps_per_s": {"1 process x 2 threads": round(collect_one, 1),
+                                            "2 worker processes": round(collect_two, 1)},
+              "collect_ratio": round(collect_two / collect_one, 3),
               "args": {k: v for k, v in args.items() if k != "data"}}
     print(json.dumps(result))
 

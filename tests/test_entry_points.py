@@ -28,9 +28,12 @@ def test_env_throughput_benchmark_prints_json_last() -> None:
 
 def test_scaling_benchmark_prints_json_last() -> None:
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "scaling.py"), "--steps",
-                          "2", "--warmup", "1", "--robots", "4", "--sim-steps", "3"],
+                          "2", "--warmup", "1", "--robots", "4", "--sim-steps", "3",
+                          "--shards", "2", "--shard-robots", "4", "--length", "5"],
                          check=True, capture_output=True, text=True, timeout=600).stdout
     result = json.loads(out.strip().splitlines()[-1])
     assert set(result["train_windows_per_s"]) == {"1 process x 2 threads",
                                                    "2 processes x 1 thread"}
     assert result["args"]["robots"] == 4 and result["cores"] >= 1
+    assert set(result["collect_robot_steps_per_s"]) == {"1 process x 2 threads",
+                                                         "2 worker processes"}
