@@ -31,14 +31,16 @@ OUTPUTS = ("metrics.json", "table.md", "table.csv", "kstep.md", "kstep.csv", "ks
 
 
 def _run(out: pathlib.Path, data: pathlib.Path, *extra: str, kill_at: str | None = None,
-         script: str = "recipes/reproduce/reproduce.py") -> subprocess.CompletedProcess:
+         script: str = "recipes/reproduce/reproduce.py", config_name: str | None = None,
+         tiny: list[str] = TINY) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env.pop("TKOOP_KILL_AT", None)
     if kill_at:
         env["TKOOP_KILL_AT"] = kill_at
-    return subprocess.run([sys.executable, str(ROOT / script),
+    name = ["--config-name", config_name] if config_name else []
+    return subprocess.run([sys.executable, str(ROOT / script), *name,
                            f"out_dir={out}", f"datasets.out_dir={data}",
-                           f"hydra.run.dir={out}/hydra", *TINY, *extra],
+                           f"hydra.run.dir={out}/hydra", *tiny, *extra],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
 
 
@@ -270,3 +272,28 @@ def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> 
     assert rows["t1_same"]["E_pre"] == rows["t1"]["E_pre"]
     table = (tmp_path / "diagnosis" / "diagnosis.md").read_text()
     assert "incremental T(1) retrained: train.seed=1001" in table
+
+
+def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
+    """Rough-Go2's configs (n(0) 535 shrunk, l_D(0), eps_fail 0.12) through every stage on
+    the seeded rough ground. Its own walking policy is not trained yet: the flat Go2 policy
+    walks the rough ground (datasets ``terrain=rough``)."""
+    data = tmp_path / "data"
+    overrides = ('datasets.overrides=["terrain=rough","initial.num_trajectories=32",'
+                 '"initial.num_envs=32","initial.length=40","references.num_trajectories=8",'
+                 '"references.num_envs=8","references.length=120"]')
+    tiny = [o for o in TINY if not o.startswith("datasets.overrides")]
+    run = _run(tmp_path, data, "policy=checkpoints/ppo/flat-go2/policy.pt", overrides,
+               "rows=[incremental,dkuc]", "reference_rows=[replay]", "protocols=[0.0]",
+               "algorithm.max_iterations=1", config_name="rough-go2", tiny=tiny)
+    assert run.returncode == 0, run.stderr[-3000:]
+    for kind in ("initial", "references"):
+        meta = json.loads((data / kind / "metadata.json").read_text())
+        assert meta["terrain"] == "rough" and meta["robot"] == "go2"
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert (metrics["suite"], metrics["robot"], metrics["terrain"]) == ("rough-go2", "go2",
+                                                                         "rough")
+    assert metrics["eps_fail"] == pytest.approx(0.12)
+    for row in ("incremental", "dkuc", "replay"):
+        t_sur = metrics["rows"][row]["tracking"]["0.0"]["T_sur"]
+        assert 0 < t_sur <= 60, (row, t_sur)

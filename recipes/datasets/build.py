@@ -36,6 +36,8 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
         return TrajectoryDataset.load(path)
     env_cfg = dict(policy_cfg["env"], num_envs=part.num_envs,
                    max_episode_steps=part.length + 10)
+    if cfg.get("terrain"):
+        env_cfg["terrain"] = str(cfg.terrain)
     seed = int(cfg.seed) + (0 if kind == "initial" else 1000)
     collection = cfg.get("collection", {"backend": "rollout"})
     if collection["backend"] == "rollout":

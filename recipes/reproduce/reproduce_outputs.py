@@ -36,7 +36,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
                         out / "tracking.png", title, labels=LABELS)
     write_iterations(cfg, out, learners, title)
     metrics = {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
-               "eps_fail": suite.eps_fail, "eval_references": int(suite.eval_refs.shape[0]),
+               "robot": suite.robot, "terrain": suite.terrain, "eps_fail": suite.eps_fail, "eval_references": int(suite.eval_refs.shape[0]),
                "increment_windows": int(suite.increment_refs.shape[0]),
                "stage_seconds": stage_seconds, "rows": {}, "chains": {}}
     for row, r in results.items():

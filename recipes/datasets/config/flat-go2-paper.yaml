@@ -5,6 +5,7 @@ scale: paper
 policy: checkpoints/ppo/flat-go2/policy.pt
 out_dir: data/${suite}/${scale}
 seed: 1
+terrain: null                 # null: the walking policy's own terrain
 collection:                   # shards of num_envs robots over worker processes (flat-go2.yaml)
   backend: process
   workers: 4
