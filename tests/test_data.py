@@ -46,7 +46,7 @@ def test_round_trip(tmp_path: pathlib.Path) -> None:
     torch.testing.assert_close(torch.tensor(again.meta.state_mean).float(), mean)
     # by hand: the step column is 0..19 in every trajectory: mean 9.5
     assert again.meta.state_mean[1] == pytest.approx(9.5)
-    assert again.meta.state_std[3] == pytest.approx(1e-6)  # constant column: floored
+    assert again.meta.state_std[3] == pytest.approx(1e-3)  # constant column: STD_FLOOR
 
 
 def test_refuses_other_robots_layouts_and_damaged_files(tmp_path: pathlib.Path) -> None:

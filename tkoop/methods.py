@@ -27,6 +27,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from tkoop.data import TrajectoryDataset
+from tkoop.data.dataset import floored_std
 from tkoop.errors import TkoopConfigError
 from tkoop.models import (
     ControlAffineKoopmanModel,
@@ -58,12 +59,12 @@ def dataset_statistics(dataset: TrajectoryDataset, traj_ids: torch.Tensor | None
     if traj_ids is not None:
         rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
     x, u, traj = rows.get("state").double(), rows.get("action").double(), rows.get("traj_id")
-    mean, std = x.mean(0), x.std(0).clamp_min(1e-6)
+    mean, std = x.mean(0), floored_std(x)
     same = traj[1:] == traj[:-1]
     delta = ((x[1:] - x[:-1]) / std)[same]
     return {"state_mean": mean.float(), "state_std": std.float(),
-            "action_mean": u.mean(0).float(), "action_std": u.std(0).clamp_min(1e-6).float(),
-            "delta_mean": delta.mean(0).float(), "delta_std": delta.std(0).clamp_min(1e-6).float(),
+            "action_mean": u.mean(0).float(), "action_std": floored_std(u).float(),
+            "delta_mean": delta.mean(0).float(), "delta_std": floored_std(delta).float(),
             "states": x.float()}
 
 

@@ -32,6 +32,7 @@ from tkoop.control.learning import (
     fit_through_mpc,
 )
 from tkoop.data import TrajectoryDataset, TrajectoryUnion
+from tkoop.data.dataset import floored_std
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statistics
 from tkoop.metrics import kstep_prediction_error
@@ -220,7 +221,7 @@ class SuiteRunner:
         start_S = initial_S if cfg.learn_cost else c.S
         cost = LearnedMPCCost(self.state_dim, self.action_dim, Q=float(c.Q), R=c.R, S=start_S)
         robot = load_robot(self.suite.robot, self.suite.terrain)
-        loss = MPCImitationLoss(model, cost, self.tracking.horizon, demos.action.std(0),
+        loss = MPCImitationLoss(model, cost, self.tracking.horizon, floored_std(demos.action),
                                 torch.as_tensor(robot.u_min), torch.as_tensor(robot.u_max))
         kstep, batches = None, None
         if cfg.learn_model and training_data is not None:

@@ -92,6 +92,21 @@ def write_json_atomic(path: pathlib.Path, payload: dict) -> None:
     os.replace(tmp, path)
 
 
+STD_FLOOR = 1e-3  # in the data's own units (rad, rad/s, m, m/s; normalised deltas)
+
+
+def floored_std(x: torch.Tensor, floor: float = STD_FLOOR) -> torch.Tensor:
+    """Per-dimension standard deviation over dim 0, at least ``floor``.
+
+    A joint that the PD holds at its default target in the data (a humanoid's arms when the
+    walking policy drives the legs only) has a std near 1e-7 rad; dividing by it would make
+    the normalised state, the Koopman loss and the MPC cost (Q on the normalised state)
+    weigh a micro-radian like a gait's whole swing. The floor (1 mrad, 1 mm, ...) binds only
+    for such dimensions: every Flat-Go2 dimension varies 17x more (tests/test_humanoid_data.py).
+    """
+    return x.std(0).clamp_min(floor)
+
+
 class TrajectoryDataset:
     """Step rows of trajectories in a memory-mapped TensorDict plus metadata (see module doc)."""
 
@@ -233,7 +248,7 @@ class TrajectoryDataset:
     def update_statistics(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-dimension mean and std of ``"state"`` over all rows (Section 4.1)."""
         state = self.rows.get("state").double()
-        mean, std = state.mean(0), state.std(0).clamp_min(1e-6)
+        mean, std = state.mean(0), floored_std(state)
         self.meta.state_mean, self.meta.state_std = mean.tolist(), std.tolist()
         self._commit()
         return mean.float(), std.float()
