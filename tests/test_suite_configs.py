@@ -12,13 +12,18 @@ from tkoop.robots import get_robot_spec, load_robot
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-# suite: (robot, terrain, eps_fail [Table 4], n(0), NNDM hidden, l_D(0) [Table 5], n', m')
+# suite: (robot, terrain, eps_fail [Table 4], n(0), NNDM hidden, l_D(0), n', m', H [Table 5])
 PAPER = {
-    "flat-go2": ("go2", "flat", 0.16, 384, 256, 100, 35, 12),
-    "flat-a1": ("a1", "flat", 0.16, 384, 256, 100, 35, 12),
-    "flat-anymal-d": ("anymal_d", "flat", 0.18, 512, 512, 100, 35, 12),
-    "rough-go2": ("go2", "rough", 0.12, 535, 512, 200, 35, 12),
+    "flat-go2": ("go2", "flat", 0.16, 384, 256, 100, 35, 12, 16),
+    "flat-a1": ("a1", "flat", 0.16, 384, 256, 100, 35, 12, 16),
+    "flat-anymal-d": ("anymal_d", "flat", 0.18, 512, 512, 100, 35, 12, 16),
+    "rough-go2": ("go2", "rough", 0.12, 535, 512, 200, 35, 12, 16),
+    "flat-h1": ("h1", "flat", 0.15, 214, 256, 100, 45, 19, 24),
+    "flat-g1": ("g1", "flat", 0.10, 222, 256, 100, 53, 23, 16),
+    "rough-g1": ("g1", "rough", 0.08, 453, 512, 200, 53, 23, 16),
 }
+# the humanoid walking-policy configs come with the humanoid PPO measures (issue 12)
+PPO_PENDING = {"flat-h1", "flat-g1", "rough-g1"}
 
 
 def _compose(recipe: str, name: str):
@@ -29,20 +34,26 @@ def _compose(recipe: str, name: str):
 
 @pytest.mark.parametrize("suite", list(PAPER))
 def test_suite_configs_carry_the_papers_values(suite: str) -> None:
-    robot, terrain, eps_fail, n0, nndm_hidden, length, state_dim, action_dim = PAPER[suite]
-    ppo, data = _compose("ppo", suite), _compose("datasets", suite)
+    robot, terrain, eps_fail, n0, nndm_hidden, length, state_dim, action_dim, horizon = \
+        PAPER[suite]
+    data = _compose("datasets", suite)
     cfg = _compose("reproduce", suite)
     # one policy per suite, trained on the suite's robot and ground, feeds both recipes
     policy = f"checkpoints/ppo/{suite}/policy.pt"
     assert cfg.policy == data.policy == policy and cfg.suite == data.suite == suite
-    assert ppo.checkpoint.dir == f"runs/ppo/{suite}"
-    assert (ppo.env.robot, ppo.env.terrain) == (robot, terrain)
+    has_ppo = (ROOT / "recipes" / "ppo" / "config" / f"{suite}.yaml").is_file()
+    assert has_ppo != (suite in PPO_PENDING)
+    if has_ppo:
+        ppo = _compose("ppo", suite)
+        assert ppo.checkpoint.dir == f"runs/ppo/{suite}"
+        assert (ppo.env.robot, ppo.env.terrain) == (robot, terrain)
     assert cfg.datasets.config_name == suite
     assert data.initial.length == length and data.references.length == 500
     # the reproduction's eps_fail (null: the spec's Table 4 value), n(0), H, NNDM width
     assert cfg.eps_fail is None and get_robot_spec(robot).failure_threshold(terrain) == eps_fail
     assert cfg.model.latent_dim == n0 and cfg.model.nndm_hidden == nndm_hidden
-    assert cfg.tracking.horizon == 16 and cfg.algorithm.latent_increment == 100
+    assert cfg.tracking.horizon == horizon == get_robot_spec(robot).horizon
+    assert cfg.algorithm.latent_increment == 100
     assert cfg.model.hidden == 256 and cfg.model.blocks == 3
     # D(0) at Flat-Go2's CPU size in rows (4096 x 100)
     assert data.initial.num_trajectories * data.initial.length == 4096 * 100

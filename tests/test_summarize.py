@@ -10,7 +10,7 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes" / "reproduce"))
-from summarize import summarize, summarize_suites  # noqa: E402
+from summarize import PAPER, summarize, summarize_suites  # noqa: E402
 
 
 def _metrics(suite: str, seed: int, t_sur: dict[str, float]) -> dict:
@@ -49,3 +49,12 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
     assert "190.0 [188.0, 191.0]" in line and "192.0 ± 2.8" in line and "185.6" in line
     with pytest.raises(SystemExit, match="no <suite>/cpu"):
         summarize_suites(tmp_path / "empty")
+
+
+def test_typed_paper_values_give_the_papers_table_1_averages() -> None:
+    """Tables 6-12 as typed here average to the paper's Table 1 row for Ours over the seven
+    suites (T_sur 183.5, E_JrPE 0.0316), which catches a mistyped or swapped suite."""
+    assert len(PAPER) == 7
+    ours = [PAPER[suite]["incremental"] for suite in PAPER]
+    assert sum(t for _, _, t in ours) / 7 == pytest.approx(183.5, abs=0.05)
+    assert sum(e for e, _, _ in ours) / 7 == pytest.approx(0.0316, abs=5e-5)

@@ -18,7 +18,8 @@ import pathlib
 import statistics
 import sys
 
-# Tables 6-9 (Flat-ANYmal-D, Flat-A1, Flat-Go2, Rough-Go2): E_JrPE, E_JrAE, T_sur per method
+# Tables 6-12 (Flat-ANYmal-D, Flat-A1, Flat-Go2, Rough-Go2, Flat-H1, Flat-G1, Rough-G1):
+# E_JrPE, E_JrAE, T_sur per method (in the paper's text each caption follows its table)
 PAPER = {
     "flat-anymal-d": {"incremental": (0.0482, 52.998, 193.69), "dkrl": (0.0801, 69.951, 180.57),
                       "dkac": (0.2422, 69.462, 44.602), "dkuc": (0.3137, 47.115, 27.968),
@@ -32,6 +33,15 @@ PAPER = {
     "rough-go2": {"incremental": (0.0404, 36.876, 173.30), "dkrl": (0.0760, 72.722, 92.946),
                   "dkac": (0.1648, 91.032, 21.842), "dkuc": (0.1177, 35.616, 82.004),
                   "nndm": (0.1180, 147.10, 28.006)},
+    "flat-h1": {"incremental": (0.0185, 12.208, 193.25), "dkrl": (0.1268, 21.474, 76.856),
+                "dkac": (0.1951, 32.799, 40.066), "dkuc": (0.1925, 32.036, 71.246),
+                "nndm": (0.1105, 31.350, 109.27)},
+    "flat-g1": {"incremental": (0.0162, 25.247, 190.11), "dkrl": (0.0860, 55.086, 73.596),
+                "dkac": (0.1819, 110.03, 14.040), "dkuc": (0.1579, 44.759, 51.128),
+                "nndm": (0.1158, 87.344, 37.418)},
+    "rough-g1": {"incremental": (0.0291, 28.881, 157.25), "dkrl": (0.0915, 78.825, 76.478),
+                 "dkac": (0.1699, 56.401, 24.224), "dkuc": (0.1503, 35.795, 52.230),
+                 "nndm": (0.0905, 94.160, 30.078)},
 }
 METHODS = {"incremental": "Ours", "dkrl": "DKRL", "dkuc": "DKUC", "dkac": "DKAC",
            "nndm": "NNDM"}

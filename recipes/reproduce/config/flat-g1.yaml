@@ -1,0 +1,16 @@
+# Flat-Unitree-G1 at the CPU scale: Flat-Go2's method, counts and controller (flat-go2.yaml) with the
+# paper's values for it: n(0) = 222, H = 16, NNDM hidden 256, l_D(0) = 100 (Table 5),
+# eps_fail from Table 4 (the robot spec). Paper (Table 11): Ours T_sur 190.1.
+# The humanoid state has no orientation (2 J + 7 dims) and the MPC controls every joint
+# target, the PD-held ones included (their box is the reference's own, a point).
+defaults:
+  - flat-go2
+  - _self_
+suite: flat-g1
+policy: checkpoints/ppo/flat-g1/policy.pt
+datasets:
+  config_name: flat-g1
+model:
+  latent_dim: 222
+  nndm_hidden: 256
+

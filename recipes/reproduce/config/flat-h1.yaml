@@ -1,0 +1,17 @@
+# Flat-Unitree-H1 at the CPU scale: Flat-Go2's method, counts and controller (flat-go2.yaml) with the
+# paper's values for it: n(0) = 214, H = 24, NNDM hidden 256, l_D(0) = 100 (Table 5),
+# eps_fail from Table 4 (the robot spec). Paper (Table 10): Ours T_sur 193.3.
+# The humanoid state has no orientation (2 J + 7 dims) and the MPC controls every joint
+# target, the PD-held ones included (their box is the reference's own, a point).
+defaults:
+  - flat-go2
+  - _self_
+suite: flat-h1
+policy: checkpoints/ppo/flat-h1/policy.pt
+datasets:
+  config_name: flat-h1
+model:
+  latent_dim: 214
+  nndm_hidden: 256
+tracking:
+  horizon: 24                 # H (Table 5)

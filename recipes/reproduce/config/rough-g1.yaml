@@ -1,0 +1,16 @@
+# Rough-Unitree-G1 at the CPU scale: Flat-Go2's method, counts and controller (flat-go2.yaml) with the
+# paper's values for it: n(0) = 453, H = 16, NNDM hidden 512, l_D(0) = 200 (Table 5),
+# eps_fail from Table 4 (the robot spec). Paper (Table 12): Ours T_sur 157.2.
+# The humanoid state has no orientation (2 J + 7 dims) and the MPC controls every joint
+# target, the PD-held ones included (their box is the reference's own, a point).
+defaults:
+  - flat-go2
+  - _self_
+suite: rough-g1
+policy: checkpoints/ppo/rough-g1/policy.pt
+datasets:
+  config_name: rough-g1
+model:
+  latent_dim: 453
+  nndm_hidden: 512
+
