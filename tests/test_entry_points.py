@@ -37,3 +37,15 @@ def test_scaling_benchmark_prints_json_last() -> None:
     assert result["args"]["robots"] == 4 and result["cores"] >= 1
     assert set(result["collect_robot_steps_per_s"]) == {"1 process x 2 threads",
                                                          "2 worker processes"}
+
+
+def test_mpc_backward_benchmark_prints_json_last_and_gradients_agree() -> None:
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "mpc_backward.py"),
+                          "--sizes", "go2", "--batches", "3", "--cvx-batch-cap", "2",
+                          "--threads", "1"], cwd=ROOT / "benchmarks",
+                         check=True, capture_output=True, text=True, timeout=600).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    (row,) = result["rows"]
+    assert result["benchmark"] == "mpc_backward" and row["cvxpylayers_batch_timed"] == 2
+    # implicit differentiation of the box QP against cvxpylayers' conic derivative
+    assert row["grad_rel_deviation"] < 1e-2
