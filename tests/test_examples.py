@@ -54,3 +54,10 @@ def test_collector_examples(script: str, args: tuple[str, ...]) -> None:
         assert mpc_error < idle_error  # the MPC tracks: closer than the pendulum left alone
     else:
         assert out.startswith("go2: 800 frames")
+
+
+def test_learn_mpc_cost_recovers_the_experts_weights() -> None:
+    lines = _run("learn_mpc_cost.py").strip().splitlines()
+    before, after = _numbers(lines[1])[-2:]
+    assert after < 0.01 * before  # the MPC reproduces the expert's first actions
+    assert _numbers(lines[-1])[-1] < 0.05  # Q and R ratios within 5 % of the hidden ones
