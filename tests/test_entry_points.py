@@ -49,3 +49,13 @@ def test_mpc_backward_benchmark_prints_json_last_and_gradients_agree() -> None:
     assert result["benchmark"] == "mpc_backward" and row["cvxpylayers_batch_timed"] == 2
     # implicit differentiation of the box QP against cvxpylayers' conic derivative
     assert row["grad_rel_deviation"] < 1e-2
+
+
+def test_evaluation_scale_benchmark_prints_json_last() -> None:
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "evaluation_scale.py"),
+                          "--robots", "4", "8", "--steps", "2", "--threads", "1"],
+                         check=True, capture_output=True, text=True, timeout=600).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    sweeps = [(r["sweep"], r["value"]) for r in result["rows"]]
+    assert sweeps == [("robots", 4), ("robots", 8), ("n", 484), ("n", 584), ("H", 8), ("H", 24)]
+    assert result["rows"][0]["ratio"] == 1.0 and result["paper_evaluation_hours_3000x200x3"] > 0
