@@ -14,7 +14,8 @@ Algorithm 1's lifting (``KoopmanModel.lift``), H in (8, 16, 24). The reference o
 is its first setting: ``ratio`` is time per robot step (N), or per control step (n, H),
 relative to it. Without ``--model`` an untrained Go2-sized Koopman model is used and the
 references are collected by the committed walking policy (timing only). The paper-scale
-projection: 3000 references x 200 steps x 3 protocols at the measured rate. JSON last.
+projection: 3000 references x 200 steps x 3 protocols at the measured rate. JSON last;
+``--plot out.png`` also draws the three sweeps (``--replot log`` redraws a saved run's JSON).
 """
 
 from __future__ import annotations
@@ -70,6 +71,29 @@ def seconds_per_step(model, refs, robots: int, horizon: int, steps: int) -> floa
     return (time.perf_counter() - start) / steps
 
 
+def plot(rows: list[dict], path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+    for ax, (sweep, label) in zip(axes, (("robots", "robots N"), ("n", "latent size n"),
+                                          ("H", "horizon H"))):
+        base = rows[0]
+        points = sorted([base] + [r for r in rows if r["sweep"] == sweep and r is not base],
+                        key=lambda r: r["robots" if sweep == "robots" else sweep])
+        xs = [r["robots" if sweep == "robots" else sweep] for r in points]
+        ax.plot(xs, [1e3 * r["s_per_control_step"] for r in points], "o-")
+        ax.set_xlabel(label)
+        ax.set_ylabel("ms per control step (all robots)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Tracking evaluation cost (tkoop.tracking.track: MuJoCo step + batched MPC)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=None, help="a trained Koopman checkpoint")
@@ -77,7 +101,13 @@ def main() -> None:
     parser.add_argument("--robots", nargs="+", type=int, default=[512, 1024, 3000])
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--plot", default=None, help="write the sweeps to this PNG")
+    parser.add_argument("--replot", default=None, help="a saved run's output: plot it only")
     args = parser.parse_args()
+    if args.replot:
+        lines = pathlib.Path(args.replot).read_text().strip().splitlines()
+        plot(json.loads(lines[-1])["rows"], args.plot or "evaluation_scale.png")
+        return
     torch.set_num_threads(args.threads)
     if args.model:
         model = load_model(load_checkpoint(args.model))
@@ -103,6 +133,8 @@ def main() -> None:
     for r in rows:  # every sweep starts from rows[0]: the base N, the model's n, H = 16
         key = "s_per_robot_step" if r["sweep"] == "robots" else "s_per_control_step"
         r["ratio"] = round(r[key] / rows[0][key], 3)
+    if args.plot:
+        plot(rows, args.plot)
     largest = max(rows[:len(args.robots)], key=lambda r: r["robots"])
     paper_h = 3000 * 200 * 3 * largest["s_per_robot_step"] / 3600
     print(json.dumps({"benchmark": "evaluation_scale", "threads": args.threads,

@@ -11,8 +11,11 @@ Hessian), solves the box QP and differentiates it implicitly (:mod:`tkoop.contro
 cvxpylayers differentiates its conic program (default solver). Problems as in
 ``mpc_solvers.py`` (random stable A, H = 16, boxes that bind on part of the inputs).
 cvxpylayers is timed on at most ``--cvx-batch-cap`` problems of each batch (time per QP
-is what is compared); on those problems the gradients of both are compared
-(``grad_rel_deviation``: max |g_torch - g_cvx| / max |g_cvx| over z0, X*, Q, R). JSON last.
+is what is compared). On those problems the gradients are checked against cvxpylayers
+solved tightly (SCS eps 1e-10, not timed): ``grad_rel_deviation`` = max |g_torch - g_tight|
+/ max |g_tight| over z0, X*, Q and R, and ``cvx_default_grad_rel_deviation`` the same for the
+timed default-tolerance solve (its loose tolerance, not the torch backend, dominates the
+differences between the two timed backends). JSON last.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ def torch_forward_backward(A, B, z0, x_ref, q_diag, r_diag, u_lim, grad_out):
     return U.detach(), (z0.grad, x_ref.grad, q_diag.grad, r_diag.grad)
 
 
-def cvx_forward_backward(layer, z0, x_ref, q_diag, r_diag, grad_out):
+def cvx_forward_backward(layer, z0, x_ref, q_diag, r_diag, grad_out, **solver_args):
     """The same with cvxpylayers (weights enter as sqrt(diag))."""
     batch = z0.shape[0]
     z0, flat = z0.clone().requires_grad_(), x_ref.reshape(batch, -1).clone().requires_grad_()
@@ -52,7 +55,8 @@ def cvx_forward_backward(layer, z0, x_ref, q_diag, r_diag, grad_out):
     # the cvxpy definition weighs stage k by diag(Q) (F = Q at the last stage)
     q_sqrt = q_diag.sqrt().repeat(horizon).expand(batch, -1)
     r_sqrt = r_diag.sqrt().repeat(horizon).expand(batch, -1)
-    (U,) = layer(z0, flat, q_sqrt, r_sqrt)
+    (U,) = layer(z0, flat, q_sqrt, r_sqrt, **({"solver_args": solver_args} if solver_args
+                                              else {}))
     (U * grad_out.reshape(U.shape)).sum().backward()
     return U.detach(), (z0.grad, flat.grad.reshape(x_ref.shape), q_diag.grad, r_diag.grad)
 
@@ -91,12 +95,18 @@ def main() -> None:
             # the weight gradients sum over the batch: compare on the same capped problems
             _, g_torch_cap = torch_forward_backward(A, B, z0[:cap], x_ref[:cap], q_diag, r_diag,
                                                     u_lim, grad_out[:cap])
-            deviation = max(float((a - b).abs().max() / b.abs().max().clamp_min(1e-12))
-                            for a, b in zip(g_torch_cap, g_cvx))
+            _, g_tight = cvx_forward_backward(layer, z0[:cap], x_ref[:cap], q_diag, r_diag,
+                                              grad_out[:cap], eps=1e-10, max_iters=100_000)
+
+            def deviation(grads) -> float:
+                return max(float((a - b).abs().max() / b.abs().max().clamp_min(1e-12))
+                           for a, b in zip(grads, g_tight))
+
             row = {"size": size, "n": n, "m": m, "batch": batch,
                    "torch_s_per_qp": torch_time, "cvxpylayers_s_per_qp": cvx_time,
                    "cvxpylayers_batch_timed": cap, "ratio": cvx_time / torch_time,
-                   "grad_rel_deviation": deviation}
+                   "grad_rel_deviation": deviation(g_torch_cap),
+                   "cvx_default_grad_rel_deviation": deviation(g_cvx)}
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(json.dumps({"benchmark": "mpc_backward", "rows": rows,

@@ -17,3 +17,4 @@ algorithm:
   stop_at_convergence: true  # the paper's loop: stop at TrackConverge
 train:
   epochs: 100                # J = 100 (Table 5) for every T(j)
+  device: auto               # the world models on CUDA when there is one (docs/scaling.md)
