@@ -20,17 +20,16 @@ differences between the two timed backends). JSON last.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
 import torch
-from mpc_solvers import SIZES, problem
+from mpc_solvers import SIZES, parse_args, problem
 
 from tkoop.control import build_cvxpy_mpc
+from tkoop.control.box_qp import BoxQP
 from tkoop.control.condensed import condense
 from tkoop.control.diff import BoxQPFunction
-from tkoop.control.box_qp import BoxQP
 
 
 def torch_forward_backward(A, B, z0, x_ref, q_diag, r_diag, u_lim, grad_out):
@@ -61,15 +60,14 @@ def cvx_forward_backward(layer, z0, x_ref, q_diag, r_diag, grad_out, **solver_ar
     return U.detach(), (z0.grad, flat.grad.reshape(x_ref.shape), q_diag.grad, r_diag.grad)
 
 
+def deviation(grads, reference) -> float:
+    """max |g - g_ref| / max |g_ref| over the gradient tensors."""
+    return max(float((a - b).abs().max() / b.abs().max().clamp_min(1e-12))
+               for a, b in zip(grads, reference))
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", nargs="+", default=["go2", "g1"])
-    parser.add_argument("--batches", nargs="+", type=int, default=[1, 64, 1024])
-    parser.add_argument("--horizon", type=int, default=16)
-    parser.add_argument("--cvx-batch-cap", type=int, default=4)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    args = parse_args(__doc__)
     rows = []
     for size in args.sizes:
         n, nx, m = SIZES[size]
@@ -84,8 +82,7 @@ def main() -> None:
             grad_out = torch.randn(batch, args.horizon * m, dtype=torch.float64,
                                    generator=torch.Generator().manual_seed(1))
             start = time.perf_counter()
-            _, g_torch = torch_forward_backward(A, B, z0, x_ref, q_diag, r_diag, u_lim,
-                                                grad_out)
+            torch_forward_backward(A, B, z0, x_ref, q_diag, r_diag, u_lim, grad_out)
             torch_time = (time.perf_counter() - start) / batch
             cap = min(batch, args.cvx_batch_cap)
             start = time.perf_counter()
@@ -98,15 +95,11 @@ def main() -> None:
             _, g_tight = cvx_forward_backward(layer, z0[:cap], x_ref[:cap], q_diag, r_diag,
                                               grad_out[:cap], eps=1e-10, max_iters=100_000)
 
-            def deviation(grads) -> float:
-                return max(float((a - b).abs().max() / b.abs().max().clamp_min(1e-12))
-                           for a, b in zip(grads, g_tight))
-
             row = {"size": size, "n": n, "m": m, "batch": batch,
                    "torch_s_per_qp": torch_time, "cvxpylayers_s_per_qp": cvx_time,
                    "cvxpylayers_batch_timed": cap, "ratio": cvx_time / torch_time,
-                   "grad_rel_deviation": deviation(g_torch_cap),
-                   "cvx_default_grad_rel_deviation": deviation(g_cvx)}
+                   "grad_rel_deviation": deviation(g_torch_cap, g_tight),
+                   "cvx_default_grad_rel_deviation": deviation(g_cvx, g_tight)}
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(json.dumps({"benchmark": "mpc_backward", "rows": rows,

@@ -40,8 +40,9 @@ def problem(n: int, nx: int, m: int, horizon: int, batch: int, seed: int = 0):
     return A, B, z0, x_ref
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def parse_args(doc: str) -> argparse.Namespace:
+    """The options of the MPC benchmarks (this one and mpc_backward.py); sets the threads."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("--sizes", nargs="+", default=["go2", "g1"])
     parser.add_argument("--batches", nargs="+", type=int, default=[1, 64, 1024])
     parser.add_argument("--horizon", type=int, default=16)
@@ -49,6 +50,11 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    return args
+
+
+def main() -> None:
+    args = parse_args(__doc__)
     rows = []
     for size in args.sizes:
         n, nx, m = SIZES[size]

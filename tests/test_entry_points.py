@@ -48,7 +48,7 @@ def test_mpc_backward_benchmark_prints_json_last_and_gradients_agree() -> None:
     (row,) = result["rows"]
     assert result["benchmark"] == "mpc_backward" and row["cvxpylayers_batch_timed"] == 2
     # implicit differentiation of the box QP against cvxpylayers' conic derivative
-    assert row["grad_rel_deviation"] < 1e-2
+    assert row["grad_rel_deviation"] < 1e-3
 
 
 def test_evaluation_scale_benchmark_prints_json_last() -> None:

@@ -31,7 +31,7 @@ def walking() -> tuple[torch.nn.Module, dict]:
 
 def _collect(walking, **kwargs):
     actor, env_cfg = walking
-    options = dict(seed=5, robots_per_shard=ROBOTS, progress=False)
+    options = {"seed": 5, "robots_per_shard": ROBOTS, "progress": False}
     options.update(kwargs)
     return collect_sharded(env_cfg, actor, COUNT, LENGTH, **options)
 

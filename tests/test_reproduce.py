@@ -259,7 +259,8 @@ def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> 
         "hydra": {"run": {"dir": str(tmp_path / "diagnosis" / "hydra")}}}))
     diagnose = subprocess.run([sys.executable, str(ROOT / "recipes/diagnose/diagnose.py"),
                                "--config-path", str(config), "--config-name", "tiny"],
-                              cwd=ROOT, capture_output=True, text=True, timeout=900)
+                              cwd=ROOT, capture_output=True, text=True, timeout=900,
+                              check=False)
     assert diagnose.returncode == 0, diagnose.stderr[-3000:]
     weights = {name: load_checkpoint(tmp_path / "diagnosis" / "models" / f"{name}.pt")[
         "state_dict"] for name in ("t1_same", "t1_seed")}

@@ -73,8 +73,8 @@ def _collect_wave(factories: list[ShardEnvFactory], policy: torch.nn.Module, fra
             collector.shutdown()
         return out
     waves = len(factories)
-    kwargs: dict[str, Any] = dict(frames_per_batch=frames * waves, total_frames=frames * waves,
-                                  exploration_type=exploration)
+    kwargs: dict[str, Any] = {"frames_per_batch": frames * waves,
+                              "total_frames": frames * waves, "exploration_type": exploration}
     if backend == "process":
         collector = Collector(factories, policy, num_collectors=waves, sync=True,
                               cat_results="stack", **kwargs)
