@@ -14,6 +14,7 @@ import time
 import pytest
 import torch
 
+from tkoop import TkoopConfigError
 from tkoop.policies import RunningNorm, gaussian_kl
 from tkoop.rl import load_checkpoint
 from tkoop.rl.ppo import adapt_learning_rate, evaluate_walking, load_walking_policy, make_env
@@ -103,3 +104,54 @@ def test_gaussian_kl_against_torch_distributions() -> None:
 def test_adaptive_learning_rate(kl: float, expected: float) -> None:
     assert adapt_learning_rate(1e-3, kl, 0.01, 1e-5, 1e-2) == pytest.approx(expected)
     assert adapt_learning_rate(1e-2, 0.0001, 0.01, 1e-5, 1e-2) == 1e-2  # capped
+
+
+def test_legs_only_actor_holds_the_other_joints_at_q0() -> None:
+    """H1 with the actor on the legs: the held joints' targets are q0, and their terms of
+    the log probability do not depend on the parameters (they cancel in PPO's ratio)."""
+    from tkoop.policies import controlled_joints, make_walking_actor_critic
+    from tkoop.robots import get_robot_spec
+
+    spec = get_robot_spec("h1")
+    legs = controlled_joints(spec.joints, ["hip", "knee", "ankle"])
+    assert len(legs) == 10 and len(spec.joints) == 19  # unitree_rl_gym's 10 H1 actions
+    held = [i for i in range(19) if i not in legs]
+    q0 = torch.tensor(spec.default_pose)
+    torch.manual_seed(0)
+    a, _, _ = make_walking_actor_critic(40, spec.default_pose, controlled=legs)
+    b, _, _ = make_walking_actor_critic(40, spec.default_pose, controlled=legs)
+    assert a.module[0].module.body[-1].out_features == 10
+    from tensordict import TensorDict
+
+    obs = torch.randn(64, 40)
+    out = a(TensorDict(observation=obs, batch_size=[64]))
+    assert out["action"].shape == (64, 19)
+    torch.testing.assert_close(out["loc"][:, held], q0[held].expand(64, -1))
+    assert (out["action"][:, held] - q0[held]).abs().max() < 1e-4  # 1e-6 rad spread
+    # log pi_a(u) - log pi_b(u) equals the same difference over the legs alone
+    u = out["action"].detach()
+
+    def log_prob(actor, joints) -> torch.Tensor:
+        td = actor.module[0](TensorDict(observation=obs, batch_size=[64]))
+        return torch.distributions.Normal(td["loc"][:, joints], td["scale"][:, joints]).log_prob(
+            u[:, joints]).sum(-1)
+
+    full = a.get_dist(TensorDict(observation=obs, batch_size=[64])).log_prob(u) - \
+        b.get_dist(TensorDict(observation=obs, batch_size=[64])).log_prob(u)
+    torch.testing.assert_close(full, log_prob(a, legs) - log_prob(b, legs), rtol=1e-5, atol=1e-4)
+    with pytest.raises(TkoopConfigError, match="no joint matches"):
+        controlled_joints(spec.joints, ["wing"])
+
+
+def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
+    run_dir = tmp_path / "ppo-h1"
+    subprocess.run(_command(run_dir, 8, 2, "env.robot=h1", "checkpoint.interval=1",
+                            "policy.controlled_joints=[hip,knee,ankle]"),
+                   check=True, capture_output=True)
+    actor, blob = load_walking_policy(str(run_dir / "policy.pt"))
+    env = make_env(blob["config"]["env"], num_envs=4, resample_interval_s=None)
+    td = actor(env.reset())
+    q0 = torch.tensor(env.spec.default_pose)
+    arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
+    torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))
+    env.close()

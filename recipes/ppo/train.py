@@ -33,7 +33,13 @@ from tqdm import tqdm
 
 from tkoop.policies import gaussian_kl, make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
-from tkoop.rl.ppo import adapt_learning_rate, load_walking_policy, make_env, nan_guard
+from tkoop.rl.ppo import (
+    adapt_learning_rate,
+    load_walking_policy,
+    make_env,
+    nan_guard,
+    policy_joints,
+)
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
@@ -49,7 +55,8 @@ def main(cfg: DictConfig) -> None:
     obs_dim = env.observation_spec["observation"].shape[-1]
     actor, critic, obs_norm = make_walking_actor_critic(
         obs_dim, env.spec.default_pose, action_scale=cfg.policy.action_scale,
-        hidden=cfg.policy.hidden, init_std=cfg.policy.init_std)
+        hidden=cfg.policy.hidden, init_std=cfg.policy.init_std,
+        controlled=policy_joints(OmegaConf.to_container(cfg, resolve=True)))
     frames_per_batch = env.num_envs * int(cfg.collector.steps_per_env)
     collector = Collector(env, actor, frames_per_batch=frames_per_batch,
                           total_frames=int(cfg.collector.total_frames),

@@ -3,8 +3,10 @@
 from tkoop.policies.walking import (
     JointTargetGaussian,
     RunningNorm,
+    controlled_joints,
     gaussian_kl,
     make_walking_actor_critic,
 )
 
-__all__ = ["JointTargetGaussian", "RunningNorm", "gaussian_kl", "make_walking_actor_critic"]
+__all__ = ["JointTargetGaussian", "RunningNorm", "controlled_joints", "gaussian_kl",
+           "make_walking_actor_critic"]

@@ -14,8 +14,9 @@ from torchrl.modules import ProbabilisticActor
 
 from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig
 from tkoop.errors import TkoopDataError
-from tkoop.policies import make_walking_actor_critic
+from tkoop.policies import controlled_joints, make_walking_actor_critic
 from tkoop.rl.checkpoint import load_checkpoint
+from tkoop.robots import get_robot_spec
 
 
 def make_env(env_cfg: Mapping[str, Any], *, num_envs: int | None = None, seed: int | None = None,
@@ -48,6 +49,15 @@ def adapt_learning_rate(lr: float, kl: float, desired_kl: float, lr_min: float,
     return min(max(lr, lr_min), lr_max)
 
 
+def policy_joints(cfg: Mapping[str, Any]) -> list[int] | None:
+    """The joints a PPO config's actor drives (``policy.controlled_joints``: name patterns;
+    null or absent: all)."""
+    patterns = cfg["policy"].get("controlled_joints")
+    if patterns is None:
+        return None
+    return controlled_joints(get_robot_spec(cfg["env"]["robot"]).joints, list(patterns))
+
+
 def load_walking_policy(path: str, device: str | torch.device = "cpu"
                         ) -> tuple[ProbabilisticActor, dict]:
     """The actor of a PPO checkpoint (``policy.pt`` or a training checkpoint) and its config."""
@@ -57,7 +67,8 @@ def load_walking_policy(path: str, device: str | torch.device = "cpu"
     cfg = blob["config"]
     actor, _, _ = make_walking_actor_critic(
         blob["obs_dim"], blob["default_pose"], action_scale=cfg["policy"]["action_scale"],
-        hidden=cfg["policy"]["hidden"], init_std=cfg["policy"]["init_std"], device=device)
+        hidden=cfg["policy"]["hidden"], init_std=cfg["policy"]["init_std"], device=device,
+        controlled=policy_joints(cfg))
     actor.load_state_dict(blob["actor"])
     return actor.eval(), blob
 

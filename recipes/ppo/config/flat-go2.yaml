@@ -34,6 +34,8 @@ policy:
   hidden: [128, 128, 128]
   action_scale: 0.25           # IsaacLab Go2/A1
   init_std: 1.0
+  controlled_joints: null      # null: the actor drives every joint; a list of name patterns
+                               # (e.g. [hip, knee, ankle]): those only, the rest held at q0
 loss:
   gamma: 0.99
   lmbda: 0.95
