@@ -144,13 +144,17 @@ def test_legs_only_actor_holds_the_other_joints_at_q0() -> None:
 
 
 def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
+    """The flat-h1 config (legs-only actor, gait clock and its rewards) for two iterations."""
     run_dir = tmp_path / "ppo-h1"
-    subprocess.run(_command(run_dir, 8, 2, "env.robot=h1", "checkpoint.interval=1",
-                            "policy.controlled_joints=[hip,knee,ankle]"),
-                   check=True, capture_output=True)
+    command = _command(run_dir, 8, 2, "checkpoint.interval=1")
+    subprocess.run([*command[:2], "--config-name", "flat-h1", *command[2:]], check=True,
+                   capture_output=True)
     actor, blob = load_walking_policy(str(run_dir / "policy.pt"))
     env = make_env(blob["config"]["env"], num_envs=4, resample_interval_s=None)
     td = actor(env.reset())
+    assert td["observation"].shape[-1] == 12 + 3 * 19 + 2  # the clock's sin and cos
+    history = _history(run_dir)
+    assert "gait_contact" in history[0] or any("gait_contact" in k for k in history[0])
     q0 = torch.tensor(env.spec.default_pose)
     arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
     torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))

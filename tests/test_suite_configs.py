@@ -22,8 +22,6 @@ PAPER = {
     "flat-g1": ("g1", "flat", 0.10, 222, 256, 100, 53, 23, 16),
     "rough-g1": ("g1", "rough", 0.08, 453, 512, 200, 53, 23, 16),
 }
-# the humanoid walking-policy configs come with the humanoid PPO measures (issue 12)
-PPO_PENDING = {"flat-h1", "flat-g1", "rough-g1"}
 
 
 def _compose(recipe: str, name: str):
@@ -41,12 +39,11 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     # one policy per suite, trained on the suite's robot and ground, feeds both recipes
     policy = f"checkpoints/ppo/{suite}/policy.pt"
     assert cfg.policy == data.policy == policy and cfg.suite == data.suite == suite
-    has_ppo = (ROOT / "recipes" / "ppo" / "config" / f"{suite}.yaml").is_file()
-    assert has_ppo != (suite in PPO_PENDING)
-    if has_ppo:
-        ppo = _compose("ppo", suite)
-        assert ppo.checkpoint.dir == f"runs/ppo/{suite}"
-        assert (ppo.env.robot, ppo.env.terrain) == (robot, terrain)
+    ppo = _compose("ppo", suite)
+    assert ppo.checkpoint.dir == f"runs/ppo/{suite}"
+    assert (ppo.env.robot, ppo.env.terrain) == (robot, terrain)
+    if robot in ("h1", "g1"):  # legs-only actor with a gait clock (tkoop.envs.gait)
+        assert ppo.env.gait.period_s == 0.8 and ppo.policy.controlled_joints is not None
     assert cfg.datasets.config_name == suite
     assert data.initial.length == length and data.references.length == 500
     # the reproduction's eps_fail (null: the spec's Table 4 value), n(0), H, NNDM width

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from tkoop.envs.gait import GaitConfig
 from tkoop.errors import TkoopConfigError
 
 
@@ -97,6 +98,7 @@ class LeggedEnvConfig:
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     reset: ResetConfig = field(default_factory=ResetConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
+    gait: GaitConfig | None = None  # a gait clock (biped policies; tkoop.envs.gait)
 
     def validate(self) -> None:
         if self.decimation < 1:
@@ -104,9 +106,15 @@ class LeggedEnvConfig:
         if self.max_episode_steps < 1:
             raise TkoopConfigError("max_episode_steps must be >= 1")
         self.commands.validate()
-        from tkoop.envs.rewards import REWARD_TERMS
+        from tkoop.envs.rewards import GAIT_TERMS, REWARD_TERMS
 
         unknown = set(self.reward.weights) - set(REWARD_TERMS)
         if unknown:
             raise TkoopConfigError(f"unknown reward terms {sorted(unknown)}; known terms are "
                                    f"{sorted(REWARD_TERMS)}")
+        clocked = set(self.reward.weights) & set(GAIT_TERMS)
+        if clocked and self.gait is None:
+            raise TkoopConfigError(f"reward terms {sorted(clocked)} need the gait clock: set "
+                                   f"LeggedEnvConfig.gait (env.gait in a recipe config)")
+        if self.gait is not None:
+            self.gait.validate()

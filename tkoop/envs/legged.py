@@ -47,6 +47,7 @@ from torchrl.envs import EnvBase
 
 from tkoop.envs import rotations
 from tkoop.envs.config import LeggedEnvConfig
+from tkoop.envs.gait import clock_observation, foot_phases
 from tkoop.envs.kinematics import BaseKinematics, MjStateLayout, base_kinematics
 from tkoop.envs.rewards import REWARD_TERMS, RewardInputs
 from tkoop.errors import TkoopConfigError, TkoopDataError
@@ -98,6 +99,9 @@ class LeggedEnv(EnvBase):
         self.robot: RobotModel = load_robot(spec, terrain, terrain_seed=self.cfg.terrain_seed,
                                             model_path=model_path)
         self.spec = spec
+        if self.cfg.gait is not None and len(spec.feet) < 2:
+            raise TkoopConfigError(f"the gait clock needs the feet of {spec.name}: set "
+                                   f"RobotSpec.feet (left first), or gait=None")
         self.terrain = terrain
         self.num_envs = num_envs
         self.layout = spec.state_layout
@@ -140,7 +144,8 @@ class LeggedEnv(EnvBase):
                           shape=(n,), device=self.device)
         self.observation_spec = Composite(
             state=Unbounded((n, self.layout.dim), device=self.device),
-            observation=Unbounded((n, 12 + 3 * j), device=self.device),
+            observation=Unbounded((n, 12 + 3 * j + (2 if self.cfg.gait else 0)),
+                                  device=self.device),
             command=Unbounded((n, 4), device=self.device),
             mj_state=Unbounded((n, self._nstate), dtype=torch.float64, device=self.device),
             reward_terms=terms,
@@ -236,9 +241,13 @@ class LeggedEnv(EnvBase):
         joint_pos_t, joint_vel_t = f32(joint_pos), f32(joint_vel)
         lin_vel_b, ang_vel_b, gravity_b = f32(kin.lin_vel_b), f32(kin.ang_vel_b), f32(
             kin.gravity_b)
-        observation = torch.cat([lin_vel_b, ang_vel_b, gravity_b, self._command[:, :3],
-                                 joint_pos_t - self._q0, joint_vel_t,
-                                 self._last_action - self._q0], -1)
+        blocks = [lin_vel_b, ang_vel_b, gravity_b, self._command[:, :3], joint_pos_t - self._q0,
+                  joint_vel_t, self._last_action - self._q0]
+        if self.cfg.gait is not None:  # the clock of the step this observation starts
+            phases = foot_phases(self._step_count, self.control_dt, self.cfg.gait,
+                                 len(self.spec.feet))
+            blocks.append(clock_observation(phases))
+        observation = torch.cat(blocks, -1)
         self._cache = dict(lin_vel_b=lin_vel_b, ang_vel_b=ang_vel_b, gravity_b=gravity_b,
                            joint_pos=joint_pos_t, joint_vel=joint_vel_t,
                            base_z=state[:, self._height_column], up_z=kin.up_z)
@@ -246,6 +255,11 @@ class LeggedEnv(EnvBase):
             self._cache["torque"] = torch.from_numpy(
                 sensordata[:, -1, self._force_adr].astype(np.float32)).to(self.device)
             self._cache["base_contact"] = (sensordata[:, :, self.robot.base_contact_adr] > 0).any(1)
+            if self.cfg.gait is not None:
+                self._cache.update(
+                    foot_contact=torch.from_numpy(
+                        sensordata[:, -1, self.robot.foot_contact_adr] > 0).to(self.device),
+                    foot_height=f32(sensordata[:, -1, self.robot.foot_height_adr]))
         return TensorDict(state=torch.from_numpy(state).to(self.device), observation=observation,
                           command=self._command.clone(),
                           mj_state=torch.from_numpy(self._phys.copy()).to(self.device),
@@ -350,6 +364,9 @@ class LeggedEnv(EnvBase):
             ids = torch.from_numpy(np.flatnonzero(unstable))
             self._phys[ids.numpy()] = self._default_states(ids)
             self.unstable_resets += len(ids)
+        phases = None if self.cfg.gait is None else foot_phases(  # the clock of this step
+            self._step_count, self.control_dt, self.cfg.gait, len(self.spec.feet))
+        self._step_count += 1  # before observing: the observation starts the next step
         out = self._observe(self._sens_buf)
         c = self._cache
         joint_acc = (c["joint_vel"] - self._last_joint_vel) / self.control_dt
@@ -357,7 +374,9 @@ class LeggedEnv(EnvBase):
             lin_vel_b=c["lin_vel_b"], ang_vel_b=c["ang_vel_b"], projected_gravity=c["gravity_b"],
             command_b=self._command[:, :3], joint_pos=c["joint_pos"], joint_vel=c["joint_vel"],
             joint_acc=joint_acc, torque=c["torque"], action=action, last_action=self._last_action,
-            default_pose=self._q0, sigma_sq=self.cfg.reward.tracking_sigma_sq)
+            default_pose=self._q0, sigma_sq=self.cfg.reward.tracking_sigma_sq,
+            foot_contact=c.get("foot_contact"), foot_height=c.get("foot_height"),
+            foot_phase=phases, gait=self.cfg.gait)
         terms = {k: REWARD_TERMS[k](inputs) for k in self._reward_names}
         total = sum(self.cfg.reward.weights[k] * v for k, v in terms.items()) * self.control_dt
         if self.cfg.reward.clip_nonnegative:
@@ -368,7 +387,6 @@ class LeggedEnv(EnvBase):
             broken = torch.from_numpy(unstable).to(self.device)
             terms = {k: torch.where(broken, torch.zeros_like(v), v) for k, v in terms.items()}
             total = torch.where(broken, torch.zeros_like(total), total)
-        self._step_count += 1
         truncated = self._step_count >= self.cfg.max_episode_steps
         self._last_action = action
         self._last_joint_vel = self._cache["joint_vel"]

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import torch
 
+from tkoop.envs.gait import GaitConfig
+
 
 @dataclass
 class RewardInputs:
@@ -30,6 +32,10 @@ class RewardInputs:
     last_action: torch.Tensor  # (N, J)
     default_pose: torch.Tensor  # (J,)
     sigma_sq: float
+    foot_contact: torch.Tensor | None = None  # (N, F) bool, with the gait clock only
+    foot_height: torch.Tensor | None = None  # (N, F) [m] world z of the foot bodies
+    foot_phase: torch.Tensor | None = None  # (N, F) in [0, 1) (tkoop.envs.gait)
+    gait: GaitConfig | None = None
 
 
 def track_lin_vel_xy_exp(s: RewardInputs) -> torch.Tensor:
@@ -72,8 +78,23 @@ def pose_deviation_l2(s: RewardInputs) -> torch.Tensor:
     return (s.joint_pos - s.default_pose).square().sum(-1)
 
 
+def gait_contact(s: RewardInputs) -> torch.Tensor:
+    """Feet whose contact agrees with the clock: stance (phase < stance_share) on the
+    ground, swing in the air (unitree_rl_gym's ``contact``)."""
+    stance = s.foot_phase < s.gait.stance_share
+    return (s.foot_contact == stance).float().sum(-1)
+
+
+def feet_swing_height_l2(s: RewardInputs) -> torch.Tensor:
+    """sum over feet in the air of (z_foot - swing_height)^2 [m^2] (unitree_rl_gym)."""
+    error = (s.foot_height - s.gait.swing_height).square()
+    return (error * (~s.foot_contact).float()).sum(-1)
+
+
 REWARD_TERMS: dict[str, Callable[[RewardInputs], torch.Tensor]] = {
     f.__name__: f for f in (track_lin_vel_xy_exp, track_ang_vel_z_exp, lin_vel_z_l2,
                             ang_vel_xy_l2, flat_orientation_l2, dof_torques_l2, dof_acc_l2,
-                            action_rate_l2, pose_deviation_l2)
+                            action_rate_l2, pose_deviation_l2, gait_contact,
+                            feet_swing_height_l2)
 }
+GAIT_TERMS = ("gait_contact", "feet_swing_height_l2")  # need LeggedEnvConfig.gait

@@ -13,6 +13,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
 from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig
+from tkoop.envs.gait import GaitConfig
 from tkoop.errors import TkoopDataError
 from tkoop.policies import controlled_joints, make_walking_actor_critic
 from tkoop.rl.checkpoint import load_checkpoint
@@ -34,6 +35,8 @@ def make_env(env_cfg: Mapping[str, Any], *, num_envs: int | None = None, seed: i
     if "weights" in reward:
         cfg.reward.weights = {k: float(v) for k, v in dict(reward["weights"]).items()}
     cfg.reward.clip_nonnegative = bool(reward.get("clip_nonnegative", True))
+    if env_cfg.get("gait"):  # a gait clock in the observation (biped policies)
+        cfg.gait = GaitConfig(**dict(env_cfg["gait"]))
     return LeggedEnv(env_cfg["robot"], num_envs=num_envs or int(env_cfg["num_envs"]),
                      terrain=env_cfg.get("terrain", "flat"),
                      seed=int(env_cfg.get("seed", 0) if seed is None else seed), config=cfg)

@@ -116,6 +116,7 @@ H1 = RobotSpec(
     eps_fail={"flat": 0.15},
     fall_height=0.6,
     horizon=24,
+    feet=("left_ankle_link", "right_ankle_link"),
     gains_source=(
         "gains: MuJoCo Playground H1 (kp 800 legs / 400 torso and arms, dampratio 1); pose: "
         "IsaacLab H1_CFG; torque limits: Menagerie h1.xml. Departure: the RL gains of "
@@ -148,6 +149,7 @@ G1 = RobotSpec(
     kd=_G1_LEG_KD * 2 + (10.3,) + (11.4, 10.1, 7.5, 7.5, 4.6) * 2,
     torque_limit=_G1_LEG_TAU * 2 + (88.0,) + (25.0,) * 10,
     eps_fail={"flat": 0.10, "rough": 0.08},
+    feet=("left_ankle_roll_link", "right_ankle_roll_link"),
     fall_height=0.4,
     removed_joints=(
         "waist_roll_joint", "waist_pitch_joint", "left_wrist_pitch_joint",

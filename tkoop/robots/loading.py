@@ -25,7 +25,7 @@ import os
 import pathlib
 import re
 import urllib.request
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -54,6 +54,9 @@ class RobotModel:
     base_contact_adr: int  # sensordata index of the base contact count
     spawn_half_extent: float  # robots spawn in [-e, e]^2 (0 on flat ground) [m]
     standing_qpos: np.ndarray  # (nq,) PD equilibrium holding the default pose, at the origin
+    foot_contact_adr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    foot_height_adr: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    # (F,) sensordata index of each foot's contact flag and of its world z [m]
 
     @property
     def num_joints(self) -> int:
@@ -174,6 +177,11 @@ def build_spec(robot: RobotSpec, terrain: str = "flat", *, terrain_seed: int = 0
     # data="found" (1), reduce="mindist" (1), num=1: 1 when the base body touches anything
     spec.add_sensor(name="base_contact", type=mujoco.mjtSensor.mjSENS_CONTACT,
                     objtype=mujoco.mjtObj.mjOBJ_BODY, objname=robot.base_body, intprm=[1, 1, 1])
+    for foot in robot.feet:  # the gait clock's inputs: touching anything, and the position
+        spec.add_sensor(name=f"contact_{foot}", type=mujoco.mjtSensor.mjSENS_CONTACT,
+                        objtype=mujoco.mjtObj.mjOBJ_BODY, objname=foot, intprm=[1, 1, 1])
+        spec.add_sensor(name=f"pos_{foot}", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                        objtype=mujoco.mjtObj.mjOBJ_BODY, objname=foot)
     spec.option.timestep = PHYSICS_DT
     for key, value in robot.physics_options.items():
         setattr(spec.option, key, value)
@@ -277,6 +285,8 @@ def load_robot(robot: RobotSpec | str, terrain: str = "flat", *, terrain_seed: i
         base_body_id=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, robot.base_body),
         actuator_force_adr=np.array([sensor_adr[f"force_{n}"] for n in robot.joints]),
         base_contact_adr=int(sensor_adr["base_contact"]),
+        foot_contact_adr=np.array([sensor_adr[f"contact_{f}"] for f in robot.feet], np.int64),
+        foot_height_adr=np.array([sensor_adr[f"pos_{f}"] + 2 for f in robot.feet], np.int64),
         spawn_half_extent=half_extent,
         # settled on flat ground whatever the terrain: the same standing posture on every
         # ground (on rough ground it spawns with a clearance above the highest cell)

@@ -123,6 +123,8 @@ class RobotSpec:
     fall_height: float  # terminate when the root is lower than this [m]
     gains_source: str  # citation of gains and pose
     removed_joints: tuple[str, ...] = ()  # joints welded away (G1 29 -> 23 DoF)
+    feet: tuple[str, ...] = ()  # foot bodies, left first (contact and height sensors; the gait
+    # clock of tkoop.envs.gait needs them)
     notes: str = ""
     horizon: int = 16  # H of the paper (Table 5): 24 for H1, 16 otherwise
     # MjOption fields set on top of the model file's, e.g. {"impratio": 100.0}

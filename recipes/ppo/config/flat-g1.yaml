@@ -1,0 +1,41 @@
+# PPO walking policy for Flat-Unitree-G1 (23 DoF) (Table 3), with the sample-efficiency measures of
+# shared/reference/locomotion.md sections 0 and 3 (unitree_rl_gym's G1): the actor drives
+# the 12 leg joints (waist and arms held by the PD at q0; the applied 23-joint target
+# vector is what the datasets record), a gait clock (period 0.8 s, legs half a period
+# apart, sin/cos in the observation) with unitree_rl_gym's contact (+0.18) and swing-height
+# (-20, 0.08 m) rewards, and the flat-go2 velocity-tracking terms. Gains: the spec's stiff
+# servos (kp 500, Menagerie), not IsaacLab's (hips 100, knee 150, ankle 40);
+# see the G1 spec. Not trained yet: the budget below is a first guess, the run
+# resumes from runs/ppo/flat-g1 across sittings.
+defaults:
+  - flat-go2
+  - _self_
+env:
+  robot: g1
+  gait:
+    period_s: 0.8
+    offset: 0.5
+    stance_share: 0.55
+    swing_height: 0.08
+  reward:
+    weights:
+      track_lin_vel_xy_exp: 1.0
+      track_ang_vel_z_exp: 0.5
+      lin_vel_z_l2: -2.0
+      ang_vel_xy_l2: -0.05
+      flat_orientation_l2: -1.0      # unitree_rl_gym orientation -1
+      dof_torques_l2: -1.0e-5        # legged_gym base
+      dof_acc_l2: -2.5e-7
+      action_rate_l2: -0.16          # -0.01 on actions / 0.25^2
+      pose_deviation_l2: -0.1
+      gait_contact: 0.18             # unitree_rl_gym contact
+      feet_swing_height_l2: -20.0    # unitree_rl_gym feet_swing_height
+policy:
+  controlled_joints: [hip, knee, ankle]
+collector:
+  total_frames: 50_000_000     # locomotion.md: 50-150M for a humanoid with these measures
+logger:
+  group: ppo-flat-g1
+  exp_name: ppo-flat-g1
+checkpoint:
+  dir: runs/ppo/flat-g1
