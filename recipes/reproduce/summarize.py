@@ -127,7 +127,7 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
     """Table 1's layout over the suites present under ``root`` (``<suite>/<scale>/seed*/``):
     T_sur and E_JrPE of each method per suite (plain protocol, held-out references; one seed:
     its 95 % bootstrap interval, several: mean ± sd over seeds), the average over those
-    suites, and the paper's values of the same suites (Tables 6-9) beside them."""
+    suites, and the paper's values of the same suites (Tables 6-12) beside them."""
     suites = {}
     for folder in sorted(root.glob(f"*/{scale}")):
         runs = _seed_runs(folder)
@@ -173,7 +173,7 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
     md = [f"# Table 1 over the suites present ({scale} scale)", "",
           "Plain protocol, held-out references, 200 steps. One seed: T_sur [95 % bootstrap "
           "interval over references]; several: mean ± sd over seeds. In brackets: the paper's "
-          "value (Tables 6-9); the averages are over the suites listed here only (the paper's "
+          "value (Tables 6-12); the averages are over the suites listed here only (the paper's "
           "Table 1 averages seven). Seeds per suite: "
           + ", ".join(f"{s} {n}" for s, n in seeds.items()) + ".", "",
           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
