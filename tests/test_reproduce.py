@@ -298,3 +298,11 @@ def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     for row in ("incremental", "dkuc", "replay"):
         t_sur = metrics["rows"][row]["tracking"]["0.0"]["T_sur"]
         assert 0 < t_sur <= 60, (row, t_sur)
+
+
+def test_clip_rows_that_are_not_run_are_refused_before_the_work(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "rows=[incremental]", "reference_rows=[]",
+               "clip.enabled=true")
+    assert run.returncode != 0
+    assert "clip rows ['replay'] are not among the rows run" in run.stderr
+    assert not (tmp_path / "runs" / "incremental").exists()  # nothing was trained

@@ -20,7 +20,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"
 from with_defaults import run_reproduction  # noqa: E402
 
 DEFAULTS = {"rows": "rows=[incremental]", "reference_rows": "reference_rows=[]",
-            "protocols": "protocols=[0.0]"}
+            "protocols": "protocols=[0.0]", "clip.rows": "clip.rows=[incremental]"}
 
 if __name__ == "__main__":
     run_reproduction(DEFAULTS)

@@ -30,7 +30,10 @@ DEFAULTS = {"rows": "rows=[incremental,incremental_learned_cost,incremental_cont
             "reference_rows": "reference_rows=[]",
             # the seed's own reproduction runs (trained chains, caches); tables apart
             "runs_dir": "runs_dir=results/${suite}/${scale}/seed${seed}/runs",
-            "out_dir": "out_dir=results/${suite}/${scale}/seed${seed}/mpc_learning"}
+            "out_dir": "out_dir=results/${suite}/${scale}/seed${seed}/mpc_learning",
+            # the clip shows Ours beside its two learned variants
+            "clip.rows": "clip.rows=[incremental,incremental_learned_cost,"
+                         "incremental_control_aware]"}
 
 if __name__ == "__main__":
     run_reproduction(DEFAULTS)

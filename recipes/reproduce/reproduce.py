@@ -388,8 +388,14 @@ def main(cfg: DictConfig) -> None:
         else out / "runs"  # models, D_incre, tracking caches (may be another run's)
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
-    if cfg.get("clip") and cfg.clip.enabled:
-        check_rendering()  # before the work, not after it
+    if cfg.get("clip") and cfg.clip.enabled:  # before the work, not after it
+        check_rendering()
+        run = list(cfg.rows) + list(cfg.reference_rows)
+        missing = [r for r in cfg.clip.rows if r != "best_baseline" and r not in run]
+        if missing:
+            raise TkoopConfigError(f"clip rows {missing} are not among the rows run ({run}): "
+                                   f"add them to rows / reference_rows, set clip.rows, or "
+                                   f"clip.enabled=false")
     seconds = {}
     start = time.perf_counter()
     build_datasets(cfg, root)
