@@ -306,3 +306,14 @@ def test_clip_rows_that_are_not_run_are_refused_before_the_work(tmp_path, data_d
     assert run.returncode != 0
     assert "clip rows ['replay'] are not among the rows run" in run.stderr
     assert not (tmp_path / "runs" / "incremental").exists()  # nothing was trained
+
+
+def test_mpc_learning_recipe_runs_and_clips_its_own_rows(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, f"runs_dir={tmp_path}/runs", "protocols=[0.0]",
+               "mpc_learning.steps=4", "mpc_learning.demo_stride=8", "clip.enabled=true",
+               "clip.width=48", "clip.height=32", "clip.stride=20", "clip.references=1",
+               script="recipes/mpc_learning/learn.py")
+    assert run.returncode == 0, run.stderr[-3000:]
+    rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
+    assert set(rows) == {"incremental", "incremental_learned_cost", "incremental_control_aware"}
+    assert (tmp_path / "tracking.mp4").is_file() or (tmp_path / "tracking.gif").is_file()
