@@ -13,6 +13,9 @@ if "MENAGERIE_ROOT" not in os.environ and (_SHARED / "menagerie").is_dir():
 if "TKOOP_ANYMAL_D_URDF" not in os.environ and (_SHARED / "anybotics_anymal_d").is_dir():
     os.environ["TKOOP_ANYMAL_D_URDF"] = str(_SHARED / "anybotics_anymal_d")
 os.environ.setdefault("WANDB_MODE", "offline")
+# TorchRL's MultiSyncCollector waits for its workers without a bound by default; read at
+# import: a worker that never reports fails its test after 10 min instead of stalling CI
+os.environ.setdefault("MAX_IDLE_COUNT", "600")
 if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless clips; read when mujoco is imported
 
