@@ -154,7 +154,7 @@ def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
     td = actor(env.reset())
     assert td["observation"].shape[-1] == 12 + 3 * 19 + 2  # the clock's sin and cos
     history = _history(run_dir)
-    assert "gait_contact" in history[0] or any("gait_contact" in k for k in history[0])
+    assert any("gait_contact" in column for column in history[0])  # logged reward term
     q0 = torch.tensor(env.spec.default_pose)
     arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
     torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))

@@ -25,6 +25,7 @@ from tkoop.data import DatasetMeta, TrajectoryDataset, file_sha256
 from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
 from tkoop.data.parallel import collect_sharded
 from tkoop.rl.ppo import load_walking_policy, make_env
+from tkoop.robots import get_robot_spec
 
 
 def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
@@ -44,8 +45,6 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
         env = make_env(env_cfg, seed=seed, resample_interval_s=None)
         run = collect_walking_trajectories(env, actor, part.num_trajectories, part.length,
                                            exploration=part.exploration)
-        robot, terrain, layout, action_dim = (env.spec.name, env.terrain, env.layout.to_dict(),
-                                              env.spec.num_joints)
         env.close()
     else:
         run = collect_sharded(env_cfg, actor, part.num_trajectories, part.length, seed=seed,
@@ -53,16 +52,13 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
                               workers=int(collection["workers"]),
                               backend=collection["backend"], exploration=part.exploration,
                               ray_init_config=collection.get("ray_init_config"))
-        probe = make_env(dict(env_cfg, num_envs=1), seed=seed, resample_interval_s=None)
-        robot, terrain, layout, action_dim = (probe.spec.name, probe.terrain,
-                                              probe.layout.to_dict(), probe.spec.num_joints)
-        probe.close()
+    spec = get_robot_spec(env_cfg["robot"])
     extra = {}
     if kind == "references":
         run.set("state_noisy", add_reference_noise(run["state"], part.noise, part.noise_seed))
         extra = {"noise": part.noise, "noise_seed": part.noise_seed}
-    meta = DatasetMeta(kind=kind, robot=robot, terrain=terrain, state_layout=layout,
-                       action_dim=action_dim,
+    meta = DatasetMeta(kind=kind, robot=spec.name, terrain=env_cfg.get("terrain", "flat"),
+                       state_layout=spec.state_layout.to_dict(), action_dim=spec.num_joints,
                        scale=cfg.scale, seed=seed, policy_sha256=policy_sha,
                        extra={**extra, "length": part.length, "exploration": part.exploration,
                               "policy": str(cfg.policy),
