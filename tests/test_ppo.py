@@ -159,3 +159,30 @@ def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
     arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
     torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))
     env.close()
+
+
+def test_loss_state_of_an_older_checkpoint_resumes() -> None:
+    """A training checkpoint written before the actor had its ``controlled`` buffer (the
+    Flat-A1 run) loads into today's loss with every parameter equal; a checkpoint that lacks
+    a real parameter is refused with the fix named."""
+    from torchrl.objectives import ClipPPOLoss
+
+    from tkoop.errors import TkoopDataError
+    from tkoop.policies import make_walking_actor_critic
+    from tkoop.rl.ppo import load_loss_state
+
+    def loss(seed: int) -> ClipPPOLoss:
+        torch.manual_seed(seed)
+        actor, critic, _ = make_walking_actor_critic(12, [0.1] * 4, hidden=(8,))
+        return ClipPPOLoss(actor, critic)
+
+    old = {k: v for k, v in loss(0).state_dict().items() if not k.endswith(".controlled")}
+    assert len(old) < len(loss(0).state_dict())  # the buffer is in today's loss state
+    resumed = loss(1)
+    load_loss_state(resumed, old)
+    for key, value in resumed.state_dict().items():
+        expected = torch.arange(4) if key.endswith(".controlled") else old[key]
+        torch.testing.assert_close(value, expected)
+    weight = next(k for k in old if k.endswith("weight"))
+    with pytest.raises(TkoopDataError, match="resume with the config"):
+        load_loss_state(loss(1), {k: v for k, v in old.items() if k != weight})

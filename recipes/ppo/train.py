@@ -35,6 +35,7 @@ from tkoop.policies import gaussian_kl, make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import (
     adapt_learning_rate,
+    load_loss_state,
     load_walking_policy,
     make_env,
     nan_guard,
@@ -76,7 +77,7 @@ def main(cfg: DictConfig) -> None:
     last = run_dir / "last.pt"
     if cfg.checkpoint.resume and last.is_file():
         ckpt = load_checkpoint(last)
-        loss_module.load_state_dict(ckpt["loss_module"])
+        load_loss_state(loss_module, ckpt["loss_module"])
         obs_norm.load_state_dict(ckpt["obs_norm"])
         optimizer.load_state_dict(ckpt["optimizer"])
         collector.load_state_dict(ckpt["collector"])

@@ -61,6 +61,25 @@ def policy_joints(cfg: Mapping[str, Any]) -> list[int] | None:
     return controlled_joints(get_robot_spec(cfg["env"]["robot"]).joints, list(patterns))
 
 
+CONFIG_BUFFERS = ("controlled",)  # buffers rebuilt from the config, absent in older checkpoints
+
+
+def load_loss_state(loss_module: torch.nn.Module, state: Mapping[str, Any]) -> None:
+    """``loss_module.load_state_dict(state)`` for a PPO training checkpoint.
+
+    TorchRL's losses hold the actor's buffers as parameters, non-persistent ones included,
+    so a checkpoint written before a config-derived buffer (``CONFIG_BUFFERS``) existed lacks
+    it: such keys keep the value the config gave. Any other missing or unexpected key raises.
+    """
+    missing, unexpected = loss_module.load_state_dict(dict(state), strict=False)
+    missing = [k for k in missing if k.rsplit(".", 1)[-1] not in CONFIG_BUFFERS]
+    if missing or unexpected:
+        raise TkoopDataError(
+            f"the checkpoint's PPO loss state does not fit this config (missing {missing}, "
+            f"unexpected {unexpected}): resume with the config it was trained with, or start "
+            "a new run directory")
+
+
 def load_walking_policy(path: str, device: str | torch.device = "cpu"
                         ) -> tuple[ProbabilisticActor, dict]:
     """The actor of a PPO checkpoint (``policy.pt`` or a training checkpoint) and its config."""
