@@ -317,3 +317,24 @@ def test_mpc_learning_recipe_runs_and_clips_its_own_rows(tmp_path, data_dir) -> 
     rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
     assert set(rows) == {"incremental", "incremental_learned_cost", "incremental_control_aware"}
     assert (tmp_path / "tracking.mp4").is_file() or (tmp_path / "tracking.gif").is_file()
+
+
+def test_torchrun_spreads_the_chains_and_matches_one_process(tmp_path, data_dir) -> None:
+    """``torchrun --nproc_per_node 2``: rank 1 trains the baseline and the ablation (which
+    waits for rank 0's T(0)); every number equals the one-process run's."""
+    rows = ("rows=[incremental,no_dim_increment,dkuc]", "reference_rows=[]",
+            "protocols=[0.0]")
+    one = _run(tmp_path / "one", data_dir, *rows)
+    assert one.returncode == 0, one.stderr[-3000:]
+    env = {k: v for k, v in os.environ.items() if k != "TKOOP_KILL_AT"}
+    two = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
+         "2", str(ROOT / "recipes/reproduce/reproduce.py"), f"out_dir={tmp_path / 'two'}",
+         f"datasets.out_dir={data_dir}", f"hydra.run.dir={tmp_path / 'two'}/hydra", *TINY,
+         *rows], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert two.returncode == 0, two.stderr[-3000:]
+    assert "rank 1/2: chains ['dkuc', 'no_dim_increment']" in two.stdout
+    assert "rank 0/2: chains ['incremental']" in two.stdout
+    a = json.loads((tmp_path / "one" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "two" / "metrics.json").read_text())
+    assert _strip(b) == _strip(a)

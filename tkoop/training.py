@@ -22,9 +22,10 @@ up to ``max_retries`` times. Each collapse is logged and returned in ``TrainResu
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import torch
@@ -84,13 +85,30 @@ class TrainingCollapsed(Exception):
     """Internal: one attempt diverged."""
 
 
+_SEPARATE_MODELS = False  # set by separate_models_per_rank()
+
+
 def distributed_rank() -> tuple[int, int]:
-    """(rank, world size) when ``torch.distributed`` is initialised, else (0, 1)."""
+    """(rank, world size) of data-parallel training: those of ``torch.distributed`` when it
+    is initialised, else (0, 1); (0, 1) inside :func:`separate_models_per_rank` too."""
     import torch.distributed as dist
 
-    if dist.is_available() and dist.is_initialized():
+    if not _SEPARATE_MODELS and dist.is_available() and dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
     return 0, 1
+
+
+@contextlib.contextmanager
+def separate_models_per_rank() -> Iterator[None]:
+    """Inside, each process trains its own model alone although ``torch.distributed`` is
+    initialised (the reproduction spreads its chains over the ranks and uses the process
+    group only to wait for them), instead of every rank sharing each minibatch."""
+    global _SEPARATE_MODELS
+    previous, _SEPARATE_MODELS = _SEPARATE_MODELS, True
+    try:
+        yield
+    finally:
+        _SEPARATE_MODELS = previous
 
 
 class _Objective(nn.Module):

@@ -4,6 +4,8 @@
     python recipes/reproduce/reproduce.py --config-name flat-go2-small   # ~10 min
     python recipes/reproduce/reproduce.py --config-name flat-go2-paper   # the paper's counts
     python recipes/reproduce/reproduce.py seed=1 out_dir=results/flat-go2/cpu-seed1
+    torchrun --standalone --nproc_per_node 4 recipes/reproduce/reproduce.py \
+        --config-name flat-go2-paper train.device=cuda     # chains spread over 4 GPUs
 
 Stages (each resumable: rerun the same command after an interruption):
 
@@ -39,6 +41,7 @@ import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
 from reproduce_outputs import write_outputs
+from reproduce_ranks import assign_chains, start_ranks, stop_ranks, wait_for_ranks, wait_until
 from reproduce_rows import CHAINS, LABELS, ROWS, Row
 from torchrl.record.loggers import get_logger
 
@@ -52,7 +55,7 @@ from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import load_walking_policy
 from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
-from tkoop.training import TrainConfig
+from tkoop.training import TrainConfig, separate_models_per_rank
 
 
 def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
@@ -189,9 +192,10 @@ def track_increment_refs(cfg: DictConfig) -> str:
 
 
 def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
-                  learners: dict) -> IncrementalLearner:
+                  learners: dict, log: bool = True) -> IncrementalLearner:
     """The :class:`IncrementalLearner` of chain ``name`` in ``runs / name`` (resumes its
-    state; ``learners``: the chains made before, for Algorithm 1's shared T(0))."""
+    state; ``learners``: the chains made before, for Algorithm 1's shared T(0); ``log``
+    false: no wandb/CSV run, for a learner only read)."""
     chain = CHAINS[name]
     every = track_increment_refs(cfg) == "all"
     max_iterations = int(cfg.algorithm.max_iterations)
@@ -215,7 +219,8 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
         runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
         track=runner.track_increment_refs, evaluate=runner.evaluate,
         save_model=lambda model, summary, m=chain.method: model_payload(m, model),
-        load_model=load_model, loggers=loggers_for(cfg, runs / name, name), name=name,
+        load_model=load_model, loggers=loggers_for(cfg, runs / name, name) if log else (),
+        name=name,
         track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
                                 "track_converge" for r in cfg.rows))
     if name != "incremental" and chain.iterate and "incremental" in learners:
@@ -223,16 +228,50 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
     return learner
 
 
-def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path) -> dict:
+def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path, log: bool = True) -> dict:
+    """Every chain the rows need, trained or resumed (``log`` false: read back only)."""
     learners = {}
     for name in chains_needed(cfg):
-        learner = chain_learner(cfg, suite, runs, name, learners)
+        learner = chain_learner(cfg, suite, runs, name, learners, log=log)
         start = time.perf_counter()
         learner.run()
         print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
               f"({time.perf_counter() - start:.0f} s this call)")
         learners[name] = learner
     return learners
+
+
+def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
+                          world: int) -> None:
+    """This rank's share of the chains (``reproduce_ranks``), each trained on this rank
+    alone; returns when every rank is done."""
+    chains = chains_needed(cfg)
+    iterations = int(cfg.algorithm.max_iterations)
+    stop = bool(cfg.algorithm.get("stop_at_convergence", False))
+
+    def shares_t0(name: str) -> bool:  # bootstraps from Algorithm 1's chain
+        return CHAINS[name].iterate and name != "incremental" and "incremental" in chains
+
+    def cost(name: str) -> int:  # models the chain trains
+        return iterations + 1 - shares_t0(name) if CHAINS[name].iterate else 1
+
+    def algorithm_1() -> IncrementalLearner:
+        return chain_learner(cfg, suite, runs, "incremental", {}, log=False)
+
+    mine = assign_chains(chains, world, cost, shares_t0)[rank]
+    print(f"rank {rank}/{world}: chains {mine}")
+    with separate_models_per_rank():
+        for name in mine:
+            learners = {}
+            if shares_t0(name) and rank != 0:
+                # stop_at_convergence: the ablations run as many iterations as Algorithm 1
+                wait_until(lambda: algorithm_1().converged if stop else
+                           bool(algorithm_1().records), "Algorithm 1's T(0)")
+                learners["incremental"] = algorithm_1()
+            elif shares_t0(name):
+                learners["incremental"] = algorithm_1()
+            chain_learner(cfg, suite, runs, name, learners).run()
+    wait_for_ranks()
 
 
 def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: int,
@@ -382,10 +421,30 @@ def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: path
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.threads))
+    rank, world = start_ranks(str(cfg.train.get("device", "cpu")))  # torchrun: several
+    try:
+        if rank == 0:
+            reproduce(cfg, world)
+        else:
+            wait_for_ranks()  # the datasets
+            train_chains_on_ranks(cfg, suite_of(cfg), runs_of(cfg), rank, world)
+    finally:
+        stop_ranks()
+
+
+def runs_of(cfg: DictConfig) -> pathlib.Path:
+    """Models, D_incre and tracking caches (may be another run's)."""
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    return pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
+        else out / "runs"
+
+
+def reproduce(cfg: DictConfig, world: int = 1) -> None:
+    """Every stage (rank 0 under ``torchrun``, which trains its share of the chains, waits
+    for the other ranks' and goes on alone)."""
     root = pathlib.Path(__file__).resolve().parents[2]
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
-    runs = pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
-        else out / "runs"  # models, D_incre, tracking caches (may be another run's)
+    runs = runs_of(cfg)
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
     if cfg.get("clip") and cfg.clip.enabled:  # before the work, not after it
@@ -402,7 +461,10 @@ def main(cfg: DictConfig) -> None:
     seconds["datasets"] = time.perf_counter() - start
     suite = suite_of(cfg)
     start = time.perf_counter()
-    learners = run_world_models(cfg, suite, runs)
+    if world > 1:
+        wait_for_ranks()  # the datasets are there
+        train_chains_on_ranks(cfg, suite, runs, 0, world)
+    learners = run_world_models(cfg, suite, runs, log=world == 1)  # torchrun: read back
     seconds["world_models"] = time.perf_counter() - start
     start = time.perf_counter()
     results = run_tracking(cfg, suite, learners, runs)
