@@ -58,3 +58,33 @@ def test_typed_paper_values_give_the_papers_table_1_averages() -> None:
     ours = [PAPER[suite]["incremental"] for suite in PAPER]
     assert sum(t for _, _, t in ours) / 7 == pytest.approx(183.5, abs=0.05)
     assert sum(e for e, _, _ in ours) / 7 == pytest.approx(0.0316, abs=5e-5)
+
+
+def _run_metrics(seed: int, t_sur: dict[str, float], e_pre1: float) -> dict:
+    tracking = {push: {"T_sur": v, "T_sur_ci": [v - 2, v + 2], "E_JrPE": 0.05, "E_JrAE": 60.0}
+                for push, v in t_sur.items()}
+    return {"seed": seed, "rows": {"incremental": {
+        "tracking": tracking, "E_pre": {"1": e_pre1, "15": 0.27}}}}
+
+
+def test_compare_two_runs_row_by_row(tmp_path) -> None:
+    """Seed-by-seed changes and their mean over the seeds both folders hold (seed 2 only in
+    the first is left out)."""
+    from compare import main as compare_main
+
+    for seed, (before, after) in enumerate([(186.0, 195.5), (190.0, 188.0), (170.0, 0.0)]):
+        (tmp_path / "a" / f"seed{seed}").mkdir(parents=True)
+        (tmp_path / "a" / f"seed{seed}" / "metrics.json").write_text(
+            json.dumps(_run_metrics(seed, {"0.0": before, "2.0": before - 60}, 0.209)))
+        if seed < 2:
+            (tmp_path / "b" / f"seed{seed}").mkdir(parents=True)
+            (tmp_path / "b" / f"seed{seed}" / "metrics.json").write_text(
+                json.dumps(_run_metrics(seed, {"0.0": after, "2.0": after - 50}, 0.175)))
+    text = compare_main([str(tmp_path / "a"), str(tmp_path / "b")]).read_text()
+    assert "Seeds in both: [0, 1]" in text
+    assert "| 0 | incremental | 0.0 | 186.0 [184.0, 188.0] | 195.5 [193.5, 197.5] | +9.5 |" \
+        in text
+    assert "0.209 -> 0.175" in text
+    assert "| incremental | 0.0 | 2 | +3.8 | +9.5, -2.0 |" in text  # (9.5 - 2) / 2
+    assert "| incremental | 2.0 | 2 | +13.8 | +19.5, +8.0 |" in text
+    assert (tmp_path / "b" / "comparison.csv").read_text().count("\n") == 5  # header + 4
