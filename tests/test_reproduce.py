@@ -255,7 +255,9 @@ def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> 
         "rows": {"t1": {"model": "incremental/models/T1.pt"},
                  "t1_same": {"retrain": {"chain": "incremental", "iteration": 1}},
                  "t1_seed": {"retrain": {"chain": "incremental", "iteration": 1},
-                             "overrides": {"train.seed": 1001}}},
+                             "overrides": {"train.seed": 1001}},
+                 "t0_refit": {"model": "incremental/models/T0.pt",
+                              "refit": {"transitions": 1000}}},
         "hydra": {"run": {"dir": str(tmp_path / "diagnosis" / "hydra")}}}))
     diagnose = subprocess.run([sys.executable, str(ROOT / "recipes/diagnose/diagnose.py"),
                                "--config-path", str(config), "--config-name", "tiny"],
@@ -273,6 +275,13 @@ def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> 
     assert rows["t1_same"]["E_pre"] == rows["t1"]["E_pre"]
     table = (tmp_path / "diagnosis" / "diagnosis.md").read_text()
     assert "incremental T(1) retrained: train.seed=1001" in table
+    # least-squares (A, B) on T(0)'s lift: the best one-step linear map there, so a lower
+    # E_pre(1) than the 1-epoch T(0)'s
+    t0 = json.loads((tmp_path / "diagnosis" / "rows" / "t0_refit.json").read_text())
+    assert "refit by least squares on 1000 transitions" in t0["model"]
+    assert t0["E_pre"]["1"] < 0.9 * json.loads((tmp_path / "runs" / "incremental" /
+                                                "state.json").read_text())["records"][0][
+        "evaluation"]["E_pre"]["1"]
 
 
 def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:

@@ -9,7 +9,9 @@ side: ``tracking.bounds``, ``control.S``, ``tracking.reference_key``, ...), or r
 iteration of a chain on that iteration's own D(j) and latent size with the overrides applied
 to the training (``retrain: {chain: incremental, iteration: 1}`` with ``train.seed``,
 ``normalization``, ``train.replay_weighting``, ``train.epochs``, ...; the model is saved in
-``out_dir/models/<row>.pt``). Every row tracks
+``out_dir/models/<row>.pt``), or refits a model's (A, B) by least squares on its own lift
+(``refit: {transitions: 150000, ridge: 1.0e-6}``, transitions of D(0)'s training split:
+:mod:`tkoop.models.least_squares`). Every row tracks
 the same references with the same seeds: the held-out evaluation references under each of
 ``protocols`` and the increment windows (plain), which are the set to choose settings on
 (the evaluation references only report). Per row: T_sur with its 95 % bootstrap interval,
@@ -40,6 +42,7 @@ from tkoop.data.dataset import write_json_atomic  # noqa: E402
 from tkoop.errors import TkoopConfigError  # noqa: E402
 from tkoop.methods import load_model, model_payload  # noqa: E402
 from tkoop.metrics import kstep_prediction_error  # noqa: E402
+from tkoop.models.least_squares import refit_linear_operators  # noqa: E402
 from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
 from tkoop.tracking import replay_controller  # noqa: E402
 
@@ -75,6 +78,23 @@ def retrained(base: DictConfig, cfg: DictConfig, suite, runs: pathlib.Path, spec
     return model
 
 
+def refit(model: torch.nn.Module, suite, spec: DictConfig, seed: int) -> torch.nn.Module:
+    """``model`` with (A, B) refit on about ``spec.transitions`` transitions of D(0)'s
+    training split (whole trajectories in a seeded order)."""
+    order = torch.randperm(len(suite.train_ids), generator=torch.Generator().manual_seed(seed))
+    states, actions, count = [], [], 0
+    for traj in suite.initial.trajectories(suite.train_ids[order]):
+        states.append(traj["state"])
+        actions.append(traj["action"])
+        count += traj["state"].shape[0] - 1
+        if count >= int(spec.transitions):
+            break
+    x0 = torch.cat([x[:-1] for x in states])
+    x1 = torch.cat([x[1:] for x in states])
+    u0 = torch.cat([u[:-1] for u in actions])
+    return refit_linear_operators(model, x0, u0, x1, ridge=float(spec.get("ridge", 1e-6)))
+
+
 def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protocols: list,
             ks: tuple[int, ...], increment_windows: int, model_path: pathlib.Path) -> dict:
     cfg = OmegaConf.merge(base, OmegaConf.from_dotlist(
@@ -85,11 +105,15 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
     if controller is None:
         model = (retrained(base, cfg, suite, runs, row.retrain, model_path)
                  if row.get("retrain") else load_model(load_checkpoint(runs / row.model)))
+        if row.get("refit"):
+            model = refit(model, suite, row.refit, int(base.seed))
         model.eval()
         epre = kstep_prediction_error(model, suite.held_out, ks=ks, normalizer=suite.normalizer)
     runner = runner_for(cfg, suite, method)
     source = (f"{row.retrain.chain} T({row.retrain.iteration}) retrained"
               if row.get("retrain") else row.get("model") or row.controller)
+    if row.get("refit"):
+        source += f", (A, B) refit by least squares on {int(row.refit.transitions)} transitions"
     out = {"model": str(source), "method": method,
            "overrides": (OmegaConf.to_container(row.overrides) if row.get("overrides") else {}),
            "E_pre": {str(k): float(v) for k, v in epre.items()}, "tracking": {}}

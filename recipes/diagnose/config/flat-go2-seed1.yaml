@@ -30,6 +30,9 @@ rows:
   t1_double_epochs:             # J(1) = 38 instead of 19
     retrain: {chain: incremental, iteration: 1}
     overrides: {train.epochs: [24, 38, 14]}
+  t0_refit_ls:                  # T(0)'s lift, (A, B) by least squares on 150k D(0) transitions
+    model: incremental/models/T0.pt   # (not the paper's method: is (A, B) under-trained?)
+    refit: {transitions: 150000, ridge: 1.0e-6}
 hydra:
   run:
     dir: ${out_dir}/hydra
