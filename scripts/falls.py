@@ -22,14 +22,14 @@ import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce import (  # noqa: E402
+from reproduce_chains import (  # noqa: E402
     load_reproduce_config,
-    row_tracker,
     run_world_models,
     selected_iteration,
     suite_of,
 )
 from reproduce_rows import LABELS, ROWS  # noqa: E402
+from reproduce_tracking import row_tracker  # noqa: E402
 
 
 def main() -> None:

@@ -35,7 +35,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
-from reproduce import chain_learner, load_reproduce_config, runner_for, suite_of  # noqa: E402
+from reproduce_chains import (  # noqa: E402
+    chain_learner,
+    load_reproduce_config,
+    runner_for,
+    suite_of,
+)
 from reproduce_rows import CHAINS  # noqa: E402
 
 from tkoop.data.dataset import write_json_atomic  # noqa: E402

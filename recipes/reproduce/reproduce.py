@@ -35,59 +35,26 @@ import pathlib
 import subprocess
 import sys
 import time
-from dataclasses import asdict
 
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
+from reproduce_chains import (
+    chain_learner,
+    chains_needed,
+    run_world_models,
+    suite_of,
+)
 from reproduce_outputs import write_outputs
 from reproduce_ranks import assign_chains, start_ranks, stop_ranks, wait_for_ranks, wait_until
-from reproduce_rows import CHAINS, LABELS, ROWS, Row
-from torchrl.record.loggers import get_logger
+from reproduce_rows import CHAINS
+from reproduce_tracking import record_clip, run_tracking
 
-from tkoop.control.learning import ImitationConfig
 from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
-from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
-from tkoop.methods import MethodConfig, load_model, model_payload
-from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
-from tkoop.rl import load_checkpoint, save_checkpoint
-from tkoop.rl.ppo import load_walking_policy
-from tkoop.suite import ControlConfig, HeldOutEvaluation, SuiteRunner, load_suite
-from tkoop.tracking import TrackingConfig, ppo_controller, replay_controller
-from tkoop.training import TrainConfig, separate_models_per_rank
-
-
-def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
-    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
-    outside hydra (for the diagnosis recipe and scripts)."""
-    folder = pathlib.Path(__file__).resolve().parent / "config"
-    raw = OmegaConf.load(folder / f"{name}.yaml")
-    parts = [load_reproduce_config(d) for d in raw.pop("defaults", []) if d != "_self_"]
-    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
-    cfg.pop("hydra", None)
-    return cfg
-
-
-def suite_of(cfg: DictConfig):
-    """The suite (splits of D(0) and R) a reproduction config describes."""
-    data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
-    return load_suite(str(data / "initial"), str(data / "references"),
-                      held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
-                      increment_references=cfg.increment_references,
-                      increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
-                      eps_fail=cfg.eps_fail)
-
-
-def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -> int:
-    records = learner.records
-    if row.select == "first" or len(records) == 1:
-        return 0
-    if row.select == "last":
-        return len(records) - 1
-    return track_converge_selection([r.increment_T_sur for r in records],
-                                    int(cfg.algorithm.patience),
-                                    float(cfg.algorithm.min_improvement))
+from tkoop.incremental import IncrementalLearner
+from tkoop.render import check_rendering
+from tkoop.training import separate_models_per_rank
 
 
 def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
@@ -144,103 +111,6 @@ def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
     write_json_atomic(path, settings)
 
 
-def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
-    name = f"{cfg.suite}-{row}-seed{cfg.seed}"
-    loggers = [get_logger("csv", logger_name=str(run_dir / "logs"), experiment_name=name)]
-    if cfg.wandb.enabled:
-        loggers.append(get_logger("wandb", logger_name=str(run_dir / "logs"),
-                                  experiment_name=name,
-                                  wandb_kwargs={"project": cfg.wandb.project,
-                                                "group": cfg.suite, "mode": cfg.wandb.mode,
-                                                # one run per logger, even in one process
-                                                "reinit": "create_new",
-                                                "config": OmegaConf.to_container(cfg)}))
-    return tuple(loggers)
-
-
-def runner_for(cfg: DictConfig, suite, method: str) -> SuiteRunner:
-    train = OmegaConf.to_container(cfg.train, resolve=True)
-    schedule = train.pop("epochs")  # J(0) or [J(0), J(1), ...] (last repeats)
-    schedule = [int(e) for e in schedule] if isinstance(schedule, list) else [int(schedule)]
-    return SuiteRunner(suite, method, MethodConfig(**cfg.model),
-                       TrainConfig(epochs=schedule[0], **train),
-                       TrackingConfig(**cfg.tracking), ControlConfig(**cfg.control),
-                       ks=tuple(cfg.ks), progress=bool(cfg.progress),
-                       normalization=str(cfg.get("normalization", "current")),
-                       epoch_schedule=tuple(schedule))
-
-
-def chains_needed(cfg: DictConfig) -> list[str]:
-    """The chains the configured rows read, Algorithm 1's first (the ablations share its
-    T(0))."""
-    for row in cfg.rows:
-        if row not in ROWS or ROWS[row].chain is None:
-            raise TkoopConfigError(f"unknown model row {row!r}; choose from "
-                                   f"{[r for r, s in ROWS.items() if s.chain]}")
-    needed = {ROWS[row].chain for row in cfg.rows}
-    return [c for c in CHAINS if c in needed]
-
-
-def track_increment_refs(cfg: DictConfig) -> str:
-    """``needed``: the increment references are tracked only where Algorithm 1 reads the
-    result (D_incre, and TrackConverge on a chain a row selects from by it); ``all``: every
-    row and every iteration too (the tables' "increment refs" rows; about 10 min a seed)."""
-    mode = str(cfg.get("track_increment_refs", "all"))
-    if mode not in ("needed", "all"):
-        raise TkoopConfigError(f"track_increment_refs must be 'needed' or 'all', got {mode!r}")
-    return mode
-
-
-def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
-                  learners: dict, log: bool = True) -> IncrementalLearner:
-    """The :class:`IncrementalLearner` of chain ``name`` in ``runs / name`` (resumes its
-    state; ``learners``: the chains made before, for Algorithm 1's shared T(0); ``log``
-    false: no wandb/CSV run, for a learner only read)."""
-    chain = CHAINS[name]
-    every = track_increment_refs(cfg) == "all"
-    max_iterations = int(cfg.algorithm.max_iterations)
-    stop = bool(cfg.algorithm.get("stop_at_convergence", False))
-    iterations = max_iterations if chain.iterate else 0
-    if stop and chain.iterate and name != "incremental" and "incremental" in learners:
-        iterations = len(learners["incremental"].records) - 1  # equal iteration counts
-    # stop_at_convergence false: every chain runs all its increments and TrackConverge
-    # is applied when selecting; true: Algorithm 1's chain stops at TrackConverge
-    patience = int(cfg.algorithm.patience) if stop and name == "incremental" \
-        else max_iterations + 1
-    inc = IncrementalConfig(latent_dim=int(cfg.model.latent_dim),
-                            latent_increment=int(cfg.algorithm.latent_increment),
-                            max_iterations=iterations,
-                            data_increment=chain.data_increment,
-                            dimension_increment=chain.dimension_increment,
-                            min_improvement=float(cfg.algorithm.min_improvement),
-                            patience=patience)
-    runner = runner_for(cfg, suite, chain.method)
-    learner = IncrementalLearner(
-        runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
-        track=runner.track_increment_refs, evaluate=runner.evaluate,
-        save_model=lambda model, summary, m=chain.method: model_payload(m, model),
-        load_model=load_model, loggers=loggers_for(cfg, runs / name, name) if log else (),
-        name=name,
-        track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
-                                "track_converge" for r in cfg.rows))
-    if name != "incremental" and chain.iterate and "incremental" in learners:
-        learner.bootstrap(learners["incremental"], iterations=1)
-    return learner
-
-
-def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path, log: bool = True) -> dict:
-    """Every chain the rows need, trained or resumed (``log`` false: read back only)."""
-    learners = {}
-    for name in chains_needed(cfg):
-        learner = chain_learner(cfg, suite, runs, name, learners, log=log)
-        start = time.perf_counter()
-        learner.run()
-        print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
-              f"({time.perf_counter() - start:.0f} s this call)")
-        learners[name] = learner
-    return learners
-
-
 def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
                           world: int) -> None:
     """This rank's share of the chains (``reproduce_ranks``), each trained on this rank
@@ -272,150 +142,6 @@ def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
                 learners["incremental"] = algorithm_1()
             chain_learner(cfg, suite, runs, name, learners).run()
     wait_for_ranks()
-
-
-def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: int,
-                        runs: pathlib.Path) -> dict:
-    """The model and MPC weights of a ``tuning`` row (cached in ``runs/mpc_learning/``):
-    T(j) of its chain with the cost learned (``learned_cost``) or the model fine-tuned with
-    Eq. 6 alongside (``control_aware``) through the MPC, on the increment references; and
-    its evaluation (E_pre(k), held-out references plain) with those weights."""
-    row = ROWS[name]
-    path = runs / "mpc_learning" / f"{row.tuning}-{row.chain}-T{j}.pt"
-    settings = OmegaConf.to_container(cfg.mpc_learning, resolve=True)
-    if path.is_file():
-        payload = load_checkpoint(path)
-        if payload["settings"] != settings:
-            raise TkoopConfigError(f"{path} was learned with other mpc_learning settings "
-                                   f"({payload['settings']}); delete it to learn again")
-        return {**payload, "model": load_model(payload["model"]),
-                "control": ControlConfig(**payload["control"])}
-    start = time.perf_counter()
-    ml = cfg.mpc_learning
-    icfg = ImitationConfig(learn_cost=row.tuning in ("learned_cost", "cost_and_model"),
-                           learn_model=row.tuning in ("control_aware", "cost_and_model"),
-                           learn_encoder=bool(ml.learn_encoder),
-                           kstep_weight=float(ml.kstep_weight), steps=int(ml.steps),
-                           batch_size=int(ml.batch_size), lr_cost=float(ml.lr_cost),
-                           lr_model=float(ml.lr_model), seed=int(cfg.seed))
-    learner, method = learners[row.chain], CHAINS[row.chain].method
-    runner = runner_for(cfg, suite, method)
-    model, control, history = runner.learn_through_mpc(
-        learner.model(j), icfg, demo_stride=int(ml.demo_stride),
-        initial_S=float(ml.initial_S), training_data=learner.training_data(j))
-    learn_seconds = time.perf_counter() - start
-    evaluation = runner.with_control(control).evaluate(model)
-    payload = {"settings": settings, "model": model_payload(method, model),
-               "control": asdict(control),
-               "history": history, "evaluation": evaluation, "learn_seconds": learn_seconds}
-    save_checkpoint(path, payload)
-    print(f"stage mpc learning / {name}: imitation {history[0]['loss_imitation']:.4g} -> "
-          f"{history[-1]['loss_imitation']:.4g} ({learn_seconds:.0f} s)")
-    return {**payload, "model": model, "control": control}
-
-
-def row_tracker(cfg: DictConfig, suite, learners: dict, name: str, j: int | None,
-                runs: pathlib.Path | None = None):
-    """(runner, model, controller) that track row ``name``: a chain's model T(j) (its MPC,
-    with learned weights for a ``tuning`` row), or the replay / ppo controller."""
-    row = ROWS[name]
-    chain = CHAINS.get(row.chain)
-    runner = runner_for(cfg, suite, chain.method if chain else "incremental")
-    if name == "replay":
-        return runner, None, replay_controller
-    if name == "ppo":
-        return runner, None, ppo_controller(load_walking_policy(
-            hydra.utils.to_absolute_path(cfg.policy))[0])
-    if row.tuning:
-        tuned = learned_through_mpc(cfg, suite, learners, name, j, runs)
-        return runner.with_control(tuned["control"]), tuned["model"], None
-    return runner, learners[row.chain].model(j), None
-
-
-def row_evaluation(cfg: DictConfig, suite, learners: dict, name: str, j: int | None,
-                   runs: pathlib.Path) -> HeldOutEvaluation | None:
-    """The held-out evaluation (plain) of row ``name``'s model: its chain record's, or that
-    of its learned-through-the-MPC variant; None for the reference rows."""
-    row = ROWS[name]
-    if row.chain is None:
-        return None
-    if row.tuning:
-        return HeldOutEvaluation.from_json(
-            learned_through_mpc(cfg, suite, learners, name, j, runs)["evaluation"])
-    return HeldOutEvaluation.of(learners[row.chain].records[j])
-
-
-def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> dict:
-    """results[row] = {"eval": {protocol: metrics}, "increment": metrics (where tracked),
-    "example": ..., "chain", "iteration"}; tracking is cached per (chain, iteration), so
-    rows that select the same model share it."""
-    results = {}
-    for name in list(cfg.rows) + list(cfg.reference_rows):
-        row = ROWS[name]
-        j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
-        key = (f"{row.tuning}-" if row.tuning else "") + \
-            (f"{row.chain}-T{j}" if row.chain else name)
-        path = runs / "tracking" / f"{key}.pt"
-        evaluation = row_evaluation(cfg, suite, learners, name, j, runs)
-        common = {"chain": row.chain, "iteration": j,
-                  "E_pre": evaluation.E_pre if evaluation else None}
-        if path.is_file():
-            results[name] = {**load_checkpoint(path), **common}
-            continue
-        start = time.perf_counter()
-        runner, model, controller = row_tracker(cfg, suite, learners, name, j, runs)
-        out = {"eval": {}}
-        record = learners[row.chain].records[j] if row.chain and not row.tuning else None
-        for push in cfg.protocols:
-            if float(push) == 0.0 and evaluation:  # the chain's own evaluation
-                out["eval"][str(push)] = evaluation.tracking
-                out["example"] = tuple(torch.tensor(x) for x in evaluation.example)
-                continue
-            tracked = runner.track(model, suite.eval_refs, float(push), controller)
-            out["eval"][str(push)] = tracked["metrics"]
-            if float(push) == 0.0:
-                out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
-        if record and record.increment_tracking is not None:
-            out["increment"] = record.increment_tracking
-        elif track_increment_refs(cfg) == "all":
-            out["increment"] = runner.track(model, suite.increment_refs, 0.0,
-                                            controller)["metrics"]
-        out["seconds"] = time.perf_counter() - start
-        save_checkpoint(path, out)
-        results[name] = {**out, **common}
-        increment = f", increment refs {out['increment']['T_sur']:.1f}" \
-            if "increment" in out else ""
-        print(f"stage tracking / {name} ({key}): T_sur held-out plain "
-              f"{out['eval']['0.0']['T_sur']:.1f}{increment} ({out['seconds']:.0f} s)")
-    return results
-
-
-def record_clip(cfg: DictConfig, suite, learners: dict, results: dict, out: pathlib.Path,
-                runs: pathlib.Path) -> dict:
-    """Tracks the first ``clip.references`` held-out references again with each clip row,
-    plain and under the strongest push, and renders them side by side (tkoop.render).
-    The plain protocol repeats the evaluation's trajectories; under pushes the kicks after
-    the first differ from the evaluation's (they are drawn for fewer robots)."""
-    k = int(cfg.clip.references)
-    refs = suite.eval_refs[:k]
-    plain = {name: r["eval"]["0.0"]["T_sur"] for name, r in results.items()}
-    clips = []
-    for push in sorted({0.0, max(float(p) for p in cfg.protocols)}):
-        tracked = {}
-        for name in resolve_clip_rows(list(cfg.clip.rows), plain):
-            runner, model, controller = row_tracker(cfg, suite, learners, name,
-                                                    results[name]["iteration"], runs)
-            tracked[LABELS[name]] = runner.track(model, refs, push, controller)
-        clips.append(clip_of(tracked, "plain" if push == 0 else f"push {push:g} m/s",
-                             suite.eps_fail, k))
-    loggers = loggers_for(cfg, runs / "clip", "clip") if cfg.wandb.enabled else ()
-    written = write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
-                         stride=int(cfg.clip.stride), loggers=loggers,
-                         progress=bool(cfg.progress))
-    for logger in loggers:  # the clip's own wandb run: closed, so its video is written
-        if hasattr(getattr(logger, "experiment", None), "finish"):
-            logger.experiment.finish()
-    return written
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

@@ -1,0 +1,149 @@
+"""The reproduction's world-model chains: its config outside hydra, the suite, one
+:class:`IncrementalLearner` per chain (Algorithm 1, its ablations sharing T(0), the
+baselines) and the iteration each row selects."""
+
+from __future__ import annotations
+
+import pathlib
+import time
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+from reproduce_rows import CHAINS, ROWS, Row
+from torchrl.record.loggers import get_logger
+
+from tkoop.errors import TkoopConfigError
+from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
+from tkoop.methods import MethodConfig, load_model, model_payload
+from tkoop.suite import ControlConfig, SuiteRunner, load_suite
+from tkoop.tracking import TrackingConfig
+from tkoop.training import TrainConfig
+
+
+def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
+    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
+    outside hydra (for the diagnosis recipe and scripts)."""
+    folder = pathlib.Path(__file__).resolve().parent / "config"
+    raw = OmegaConf.load(folder / f"{name}.yaml")
+    parts = [load_reproduce_config(d) for d in raw.pop("defaults", []) if d != "_self_"]
+    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
+    cfg.pop("hydra", None)
+    return cfg
+
+
+def suite_of(cfg: DictConfig):
+    """The suite (splits of D(0) and R) a reproduction config describes."""
+    data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
+    return load_suite(str(data / "initial"), str(data / "references"),
+                      held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
+                      increment_references=cfg.increment_references,
+                      increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
+                      eps_fail=cfg.eps_fail)
+
+
+def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -> int:
+    records = learner.records
+    if row.select == "first" or len(records) == 1:
+        return 0
+    if row.select == "last":
+        return len(records) - 1
+    return track_converge_selection([r.increment_T_sur for r in records],
+                                    int(cfg.algorithm.patience),
+                                    float(cfg.algorithm.min_improvement))
+
+
+def loggers_for(cfg: DictConfig, run_dir: pathlib.Path, row: str) -> tuple:
+    name = f"{cfg.suite}-{row}-seed{cfg.seed}"
+    loggers = [get_logger("csv", logger_name=str(run_dir / "logs"), experiment_name=name)]
+    if cfg.wandb.enabled:
+        loggers.append(get_logger("wandb", logger_name=str(run_dir / "logs"),
+                                  experiment_name=name,
+                                  wandb_kwargs={"project": cfg.wandb.project,
+                                                "group": cfg.suite, "mode": cfg.wandb.mode,
+                                                # one run per logger, even in one process
+                                                "reinit": "create_new",
+                                                "config": OmegaConf.to_container(cfg)}))
+    return tuple(loggers)
+
+
+def runner_for(cfg: DictConfig, suite, method: str) -> SuiteRunner:
+    train = OmegaConf.to_container(cfg.train, resolve=True)
+    schedule = train.pop("epochs")  # J(0) or [J(0), J(1), ...] (last repeats)
+    schedule = [int(e) for e in schedule] if isinstance(schedule, list) else [int(schedule)]
+    return SuiteRunner(suite, method, MethodConfig(**cfg.model),
+                       TrainConfig(epochs=schedule[0], **train),
+                       TrackingConfig(**cfg.tracking), ControlConfig(**cfg.control),
+                       ks=tuple(cfg.ks), progress=bool(cfg.progress),
+                       normalization=str(cfg.get("normalization", "current")),
+                       epoch_schedule=tuple(schedule))
+
+
+def chains_needed(cfg: DictConfig) -> list[str]:
+    """The chains the configured rows read, Algorithm 1's first (the ablations share its
+    T(0))."""
+    for row in cfg.rows:
+        if row not in ROWS or ROWS[row].chain is None:
+            raise TkoopConfigError(f"unknown model row {row!r}; choose from "
+                                   f"{[r for r, s in ROWS.items() if s.chain]}")
+    needed = {ROWS[row].chain for row in cfg.rows}
+    return [c for c in CHAINS if c in needed]
+
+
+def track_increment_refs(cfg: DictConfig) -> str:
+    """``needed``: the increment references are tracked only where Algorithm 1 reads the
+    result (D_incre, and TrackConverge on a chain a row selects from by it); ``all``: every
+    row and every iteration too (the tables' "increment refs" rows; about 10 min a seed)."""
+    mode = str(cfg.get("track_increment_refs", "all"))
+    if mode not in ("needed", "all"):
+        raise TkoopConfigError(f"track_increment_refs must be 'needed' or 'all', got {mode!r}")
+    return mode
+
+
+def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
+                  learners: dict, log: bool = True) -> IncrementalLearner:
+    """The :class:`IncrementalLearner` of chain ``name`` in ``runs / name`` (resumes its
+    state; ``learners``: the chains made before, for Algorithm 1's shared T(0); ``log``
+    false: no wandb/CSV run, for a learner only read)."""
+    chain = CHAINS[name]
+    every = track_increment_refs(cfg) == "all"
+    max_iterations = int(cfg.algorithm.max_iterations)
+    stop = bool(cfg.algorithm.get("stop_at_convergence", False))
+    iterations = max_iterations if chain.iterate else 0
+    if stop and chain.iterate and name != "incremental" and "incremental" in learners:
+        iterations = len(learners["incremental"].records) - 1  # equal iteration counts
+    # stop_at_convergence false: every chain runs all its increments and TrackConverge
+    # is applied when selecting; true: Algorithm 1's chain stops at TrackConverge
+    patience = int(cfg.algorithm.patience) if stop and name == "incremental" \
+        else max_iterations + 1
+    inc = IncrementalConfig(latent_dim=int(cfg.model.latent_dim),
+                            latent_increment=int(cfg.algorithm.latent_increment),
+                            max_iterations=iterations,
+                            data_increment=chain.data_increment,
+                            dimension_increment=chain.dimension_increment,
+                            min_improvement=float(cfg.algorithm.min_improvement),
+                            patience=patience)
+    runner = runner_for(cfg, suite, chain.method)
+    learner = IncrementalLearner(
+        runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
+        track=runner.track_increment_refs, evaluate=runner.evaluate,
+        save_model=lambda model, summary, m=chain.method: model_payload(m, model),
+        load_model=load_model, loggers=loggers_for(cfg, runs / name, name) if log else (),
+        name=name,
+        track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
+                                "track_converge" for r in cfg.rows))
+    if name != "incremental" and chain.iterate and "incremental" in learners:
+        learner.bootstrap(learners["incremental"], iterations=1)
+    return learner
+
+
+def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path, log: bool = True) -> dict:
+    """Every chain the rows need, trained or resumed (``log`` false: read back only)."""
+    learners = {}
+    for name in chains_needed(cfg):
+        learner = chain_learner(cfg, suite, runs, name, learners, log=log)
+        start = time.perf_counter()
+        learner.run()
+        print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
+              f"({time.perf_counter() - start:.0f} s this call)")
+        learners[name] = learner
+    return learners
