@@ -24,7 +24,11 @@ from tkoop.data import TrajectoryDataset
 from tkoop.methods import dataset_statistics, load_model
 from tkoop.metrics.prediction import PAPER_KS, kstep_prediction_error
 from tkoop.models.koopman import StateNormalizer
-from tkoop.models.least_squares import refit_linear_operators, ridge_regression
+from tkoop.models.least_squares import (
+    refit_linear_operators,
+    ridge_regression,
+    sample_transitions,
+)
 from tkoop.rl import load_checkpoint
 
 
@@ -57,16 +61,7 @@ def refit(model, data: TrajectoryDataset, ids: torch.Tensor, transitions: int, r
           seed: int) -> tuple[torch.nn.Module, torch.nn.Module]:
     """``model`` with (A, B) refit on its own lift, and the same fit on the normalised state
     alone (DMDc), on about ``transitions`` transitions of the trajectories ``ids``."""
-    generator = torch.Generator().manual_seed(seed)
-    x, u, count = [], [], 0
-    for traj in data.trajectories(ids[torch.randperm(len(ids), generator=generator)]):
-        x.append(traj["state"])
-        u.append(traj["action"])
-        count += traj["state"].shape[0] - 1
-        if count >= transitions:
-            break
-    x0, x1 = torch.cat([s[:-1] for s in x]), torch.cat([s[1:] for s in x])
-    u0 = torch.cat([a[:-1] for a in u])
+    x0, u0, x1 = sample_transitions(data, ids, transitions, seed)
     norm = model.normalizer
     dmdc = ridge_regression(torch.cat([norm.normalize(x0), u0], -1), norm.normalize(x1), ridge)
     return (refit_linear_operators(model, x0, u0, x1, ridge=ridge),

@@ -71,3 +71,38 @@ def test_refused_for_other_models_and_shapes() -> None:
     model = KoopmanModel(state_dim=2, action_dim=1, latent_dim=6, hidden=8, blocks=1)
     with pytest.raises(TkoopDataError, match="do not fit"):
         refit_linear_operators(model, x, u[:10], x_next)
+
+
+def test_sampled_transitions_stay_inside_trajectories(tmp_path) -> None:
+    """A real dataset of three trajectories (a pendulum rolled out): every (x_t, x_{t+1})
+    pair is consecutive within one trajectory, and sampling stops at whole trajectories."""
+    from tensordict import TensorDict
+
+    from tkoop.data import DatasetMeta, TrajectoryDataset
+    from tkoop.models.least_squares import sample_transitions
+
+    lengths, rows = [5, 7, 4], []
+    for traj, length in enumerate(lengths):
+        x = torch.zeros(length, 2)
+        x[:, 0] = torch.arange(length) + 100 * traj  # encodes (trajectory, step)
+        rows.append(TensorDict(state=x, action=torch.zeros(length, 1),
+                               traj_id=torch.full((length,), traj),
+                               step=torch.arange(length), batch_size=[length]))
+    meta = DatasetMeta(kind="initial", robot="go2", terrain="flat",
+                       state_layout={"dim": 2, "fields": [["x", 2]]}, action_dim=1)
+    data = TrajectoryDataset.create(tmp_path / "d", meta, rows[0][0].exclude("traj_id", "step"),
+                                    capacity=sum(lengths))
+    for traj in rows:
+        data.extend(traj.exclude("traj_id", "step")[None],
+                    torch.ones(1, traj.shape[0], dtype=torch.bool))
+    x0, u0, x1 = sample_transitions(data, torch.arange(3), count=5, seed=0, chunk=2)
+    order = torch.randperm(3, generator=torch.Generator().manual_seed(0)).tolist()
+    taken = []
+    for traj in order:  # whole trajectories until >= 5 transitions
+        taken.append(traj)
+        if sum(lengths[t] - 1 for t in taken) >= 5:
+            break
+    assert x0.shape[0] == sum(lengths[t] - 1 for t in taken)
+    assert set((x0[:, 0] // 100).long().tolist()) == set(taken)
+    torch.testing.assert_close(x1[:, 0] - x0[:, 0], torch.ones(x0.shape[0]))  # consecutive
+    assert u0.shape == (x0.shape[0], 1)

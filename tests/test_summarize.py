@@ -63,8 +63,9 @@ def test_typed_paper_values_give_the_papers_table_1_averages() -> None:
 def _run_metrics(seed: int, t_sur: dict[str, float], e_pre1: float) -> dict:
     tracking = {push: {"T_sur": v, "T_sur_ci": [v - 2, v + 2], "E_JrPE": 0.05, "E_JrAE": 60.0}
                 for push, v in t_sur.items()}
-    return {"seed": seed, "rows": {"incremental": {
-        "tracking": tracking, "E_pre": {"1": e_pre1, "15": 0.27}}}}
+    row = {"tracking": tracking, "E_pre": {"1": e_pre1, "15": 0.27}}
+    return {"seed": seed, "suite": "flat-go2", "eval_references": 512,
+            "rows": {"incremental": row}}
 
 
 def test_compare_two_runs_row_by_row(tmp_path) -> None:
@@ -88,3 +89,8 @@ def test_compare_two_runs_row_by_row(tmp_path) -> None:
     assert "| incremental | 0.0 | 2 | +3.8 | +9.5, -2.0 |" in text  # (9.5 - 2) / 2
     assert "| incremental | 2.0 | 2 | +13.8 | +19.5, +8.0 |" in text
     assert (tmp_path / "b" / "comparison.csv").read_text().count("\n") == 5  # header + 4
+    other = json.loads((tmp_path / "b" / "seed1" / "metrics.json").read_text())
+    other["eval_references"] = 64
+    (tmp_path / "b" / "seed1" / "metrics.json").write_text(json.dumps(other))
+    with pytest.raises(SystemExit, match="not evaluated alike"):
+        compare_main([str(tmp_path / "a"), str(tmp_path / "b")])

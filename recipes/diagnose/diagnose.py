@@ -47,7 +47,10 @@ from tkoop.data.dataset import write_json_atomic  # noqa: E402
 from tkoop.errors import TkoopConfigError  # noqa: E402
 from tkoop.methods import load_model, model_payload  # noqa: E402
 from tkoop.metrics import kstep_prediction_error  # noqa: E402
-from tkoop.models.least_squares import refit_linear_operators  # noqa: E402
+from tkoop.models.least_squares import (  # noqa: E402
+    refit_linear_operators,
+    sample_transitions,
+)
 from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
 from tkoop.tracking import replay_controller  # noqa: E402
 
@@ -86,17 +89,7 @@ def retrained(base: DictConfig, cfg: DictConfig, suite, runs: pathlib.Path, spec
 def refit(model: torch.nn.Module, suite, spec: DictConfig, seed: int) -> torch.nn.Module:
     """``model`` with (A, B) refit on about ``spec.transitions`` transitions of D(0)'s
     training split (whole trajectories in a seeded order)."""
-    order = torch.randperm(len(suite.train_ids), generator=torch.Generator().manual_seed(seed))
-    states, actions, count = [], [], 0
-    for traj in suite.initial.trajectories(suite.train_ids[order]):
-        states.append(traj["state"])
-        actions.append(traj["action"])
-        count += traj["state"].shape[0] - 1
-        if count >= int(spec.transitions):
-            break
-    x0 = torch.cat([x[:-1] for x in states])
-    x1 = torch.cat([x[1:] for x in states])
-    u0 = torch.cat([u[:-1] for u in actions])
+    x0, u0, x1 = sample_transitions(suite.initial, suite.train_ids, int(spec.transitions), seed)
     return refit_linear_operators(model, x0, u0, x1, ridge=float(spec.get("ridge", 1e-6)))
 
 

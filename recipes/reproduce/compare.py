@@ -21,9 +21,13 @@ import statistics
 FIELDS = ("T_sur", "E_JrPE", "E_JrAE", "E_pre(1)", "E_pre(15)")
 
 
+SAME = ("suite", "eval_references", "increment_windows", "eps_fail")  # what both must share
+
+
 def seeds_of(folder: pathlib.Path) -> dict[int, dict]:
-    return {int(p.parent.name.removeprefix("seed")): json.loads(p.read_text())
-            for p in sorted(folder.glob("seed*/metrics.json"))}
+    """metrics.json of each ``seed<k>/`` folder (other names, e.g. ``seed1-old``, skipped)."""
+    return {int(p.parent.name[4:]): json.loads(p.read_text())
+            for p in sorted(folder.glob("seed*/metrics.json")) if p.parent.name[4:].isdigit()}
 
 
 def row_values(row: dict) -> dict[str, float | None]:
@@ -45,6 +49,10 @@ def compare(first: pathlib.Path, second: pathlib.Path) -> tuple[str, list[dict]]
         raise SystemExit(f"no seed has metrics.json in both {first} and {second}")
     records, changes = [], {}
     for seed in seeds:
+        differ = [k for k in SAME if a[seed].get(k) != b[seed].get(k)]
+        if differ:
+            raise SystemExit(f"seed {seed}: the two runs are not evaluated alike ({differ} "
+                             f"differ): compare runs on the same suite and references")
         rows = [r for r in a[seed]["rows"] if r in b[seed]["rows"]]
         for name in rows:
             va, vb = row_values(a[seed]["rows"][name]), row_values(b[seed]["rows"][name])
@@ -59,10 +67,10 @@ def compare(first: pathlib.Path, second: pathlib.Path) -> tuple[str, list[dict]]
                 records.append(record)
                 changes.setdefault((name, push), []).append(record["second"] - record["first"])
     lines = [f"# {second} against {first}", "",
-             f"Seeds in both: {seeds}. T_sur [95 % interval over references], first -> second;"
-             " plain protocol for the other figures.", "",
-             "| seed | row | protocol | T_sur first | T_sur second | change | E_JrPE | E_JrAE |"
-             " E_pre(1) | E_pre(15) |", "|---|---|---|---|---|---|---|---|---|---|"]
+             (f"Seeds in both: {seeds}. T_sur [95 % interval over references], first -> "
+              "second; plain protocol for the other figures."), "",
+             ("| seed | row | protocol | T_sur first | T_sur second | change | E_JrPE | E_JrAE "
+              "| E_pre(1) | E_pre(15) |"), "|---|---|---|---|---|---|---|---|---|---|"]
     for r in records:
         ci = lambda c: f" [{c[0]:.1f}, {c[1]:.1f}]" if c else ""
         extra = ["", "", "", ""]

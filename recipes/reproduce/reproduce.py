@@ -190,6 +190,7 @@ def reproduce(cfg: DictConfig, world: int = 1) -> None:
     if world > 1:
         wait_for_ranks()  # the datasets are there
         train_chains_on_ranks(cfg, suite, runs, 0, world)
+        stop_ranks()  # rank 0 goes on as one process (its later stages never train DDP)
     learners = run_world_models(cfg, suite, runs, log=world == 1)  # torchrun: read back
     seconds["world_models"] = time.perf_counter() - start
     start = time.perf_counter()

@@ -6,7 +6,9 @@
 Rank 0 builds the datasets, trains Algorithm 1's chain (``incremental``) and, once every
 rank is done, tracks every row and writes the outputs exactly as one process does; the
 other chains (the baselines, then the ablations, which start from Algorithm 1's T(0) and
-so wait for it) are shared out over all ranks by :func:`assign_chains`. Each rank trains
+so wait for it; with ``algorithm.stop_at_convergence``, the paper-scale setting, an ablation
+runs as many iterations as Algorithm 1 and so waits for its whole chain) are shared out over
+all ranks by :func:`assign_chains`. Each rank trains
 its models alone on its own device (``cuda:LOCAL_RANK`` for ``train.device`` cuda or auto;
 :func:`tkoop.training.separate_models_per_rank`); the process group (gloo, also on GPU
 machines: it only carries barriers) makes the ranks wait for each other. The ranks share the
@@ -17,27 +19,37 @@ rank (seeded per chain), and a later call on one process finds every model and c
 from __future__ import annotations
 
 import datetime
+import math
 import os
 import time
 from collections.abc import Callable
 
 import torch
 
+from tkoop.errors import TkoopConfigError
 from tkoop.training import resolve_device
 
-BARRIER_TIMEOUT = datetime.timedelta(hours=72)  # a rank may wait a whole paper-scale chain
+BARRIER_TIMEOUT = datetime.timedelta(days=30)  # a rank may wait for whole chains (torchrun
+# ends every rank when one fails, so a dead rank does not leave the others waiting)
 
 
 def start_ranks(device: str) -> tuple[int, int]:
     """(rank, world size): (0, 1) without ``torchrun``; else joins the process group and
-    puts this rank on its GPU when ``device`` resolves to CUDA."""
+    puts this rank on its GPU (``cuda:LOCAL_RANK``) when ``device`` resolves to CUDA."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world == 1:
         return 0, 1
     import torch.distributed as dist
 
-    if resolve_device(device).type == "cuda":
-        torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", "0")))
+    resolved = resolve_device(device)
+    if resolved.type == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        if resolved.index is not None or local >= torch.cuda.device_count():
+            raise TkoopConfigError(
+                f"under torchrun each rank takes cuda:LOCAL_RANK: use train.device=cuda or "
+                f"auto (not {device!r}) and at most {torch.cuda.device_count()} processes "
+                f"per node (LOCAL_RANK {local})")
+        torch.cuda.set_device(local)
     dist.init_process_group("gloo", timeout=BARRIER_TIMEOUT)
     return dist.get_rank(), dist.get_world_size()
 
@@ -85,9 +97,10 @@ def assign_chains(chains: list[str], world: int, cost: Callable[[str], int],
 
 
 def wait_until(ready: Callable[[], bool], what: str, poll_s: float = 5.0,
-               timeout_s: float = BARRIER_TIMEOUT.total_seconds()) -> None:
-    """Polls ``ready()`` (e.g. Algorithm 1's ``state.json`` holds T(0)) until it holds."""
-    deadline = time.monotonic() + timeout_s
+               timeout_s: float | None = None) -> None:
+    """Polls ``ready()`` (e.g. Algorithm 1's ``state.json`` holds T(0)) until it holds
+    (``timeout_s`` None: as long as it takes)."""
+    deadline = math.inf if timeout_s is None else time.monotonic() + timeout_s
     while not ready():
         if time.monotonic() > deadline:
             raise TimeoutError(f"waited {timeout_s:.0f} s for {what}; is rank 0 still running?")

@@ -25,13 +25,35 @@ from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.models.koopman import KoopmanModel
 
 
+def sample_transitions(dataset, ids: torch.Tensor, count: int, seed: int = 0,
+                       chunk: int = 64) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(x_t, u_t, x_{t+1}) of whole trajectories ``ids`` of ``dataset`` (a
+    :class:`tkoop.data.TrajectoryDataset`) in a seeded order, until at least ``count``
+    transitions; pairs never cross a trajectory's end."""
+    order = ids[torch.randperm(len(ids), generator=torch.Generator().manual_seed(seed))]
+    x0, u0, x1, total = [], [], [], 0
+    for start in range(0, len(order), chunk):  # read only the trajectories needed
+        for traj in dataset.trajectories(order[start:start + chunk]):
+            x, u = traj["state"], traj["action"]
+            x0.append(x[:-1])
+            u0.append(u[:-1])
+            x1.append(x[1:])
+            total += x.shape[0] - 1
+            if total >= count:
+                return torch.cat(x0), torch.cat(u0), torch.cat(x1)
+    if total == 0:
+        raise TkoopDataError("no transitions: the trajectories are empty or ids is empty")
+    return torch.cat(x0), torch.cat(u0), torch.cat(x1)
+
+
 def ridge_regression(features: torch.Tensor, target: torch.Tensor, ridge: float = 1e-6
                      ) -> torch.Tensor:
     """W (out, in) minimising ||target - features W^T||^2 + ridge mean(diag G) ||W||^2,
     G = features^T features (float64)."""
     features, target = features.double(), target.double()
     gram = features.T @ features
-    gram += ridge * gram.diagonal().mean() * torch.eye(gram.shape[0], dtype=gram.dtype)
+    gram += ridge * gram.diagonal().mean() * torch.eye(gram.shape[0], dtype=gram.dtype,
+                                                       device=gram.device)
     return torch.linalg.solve(gram, features.T @ target).T
 
 
@@ -62,8 +84,10 @@ def refit_linear_operators(model: KoopmanModel, states: torch.Tensor, actions: t
         raise TkoopDataError(f"transitions of shapes {tuple(states.shape)}, "
                              f"{tuple(actions.shape)}, {tuple(next_states.shape)} do not fit "
                              f"the model's (T, {model.state_dim}), (T, {model.action_dim})")
-    z, z_next = model.encode(states.float()), model.encode(next_states.float())
-    weights = ridge_regression(torch.cat([z, actions], -1), z_next, ridge)  # [A B]
+    device = model.A.weight.device
+    z = model.encode(states.to(device, torch.float32))
+    z_next = model.encode(next_states.to(device, torch.float32))
+    weights = ridge_regression(torch.cat([z, actions.to(device)], -1), z_next, ridge)  # [A B]
     fitted = copy.deepcopy(model)
     n = model.latent_dim
     fitted.A.weight.copy_(weights[:, :n])
