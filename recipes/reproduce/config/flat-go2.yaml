@@ -1,7 +1,7 @@
 # Flat-Unitree-Go2, CPU scale: the whole suite (five methods, two ablations, the replay and
-# ppo rows, plain protocol and push sweep): seed 1 took 3.7 h of stage time on 2 cores, partly
-# beside other jobs (the issue's 90 minutes are not met; results/flat-go2/cpu/README.md
-# gives the measured stage times).
+# ppo rows, plain protocol and push sweep): about 100-110 min a seed on 2 cores alone, 3.7 h
+# of stage time for seed 1 beside other jobs (the issue's 90 minutes are not met;
+# results/flat-go2/cpu/README.md gives the measured stage times).
 # Paper numbers kept: n(0) = 384, delta_n = 100, H = 16, gamma 0.99, alpha 0.1, lr 1e-3,
 # Adam + cosine, ResNet 256 x 3, 5 DKRL clusters, eps_fail 0.16, 200 tracking steps.
 # Shrunk counts (paper in brackets): D(0) 4096 x 100 steps [6e4 trajectories],
