@@ -102,3 +102,36 @@ def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
                                "stride=12", f"out={out}/again.mp4").strip().splitlines()[-1])
     assert rendered["clips"] == 2 and (out / "again.mp4").is_file()
     assert (out / "again_frame.png").is_file()
+
+
+def test_theorem_recipe_sweeps_m_and_n(pipeline: pathlib.Path) -> None:
+    """Figure 7's two sweeps at tiny scale: each point trains its own model on the first m
+    transitions (whole trajectories), a point shared by both sweeps is trained once, and an
+    m beyond the training split is refused."""
+    sys.path.insert(0, str(ROOT / "recipes" / "theorem"))
+    from theorem import first_transitions
+
+    out = pipeline / "theorem"
+    common = [f"dataset={pipeline}/data/initial", f"out_dir={out}", "held_out=0.25",
+              "model.hidden=32", "train.epochs=1", "train.minibatches_per_epoch=3",
+              "progress=false", "threads=1", f"hydra.run.dir={out}/hydra"]
+    stdout = _run("theorem/theorem.py", "--config-name", "flat-go2", "ms=[60,300]",
+                  "fixed_n=48", "fixed_m=300", "ns=[40,48]", *common)
+    assert json.loads(stdout.strip().splitlines()[-1])["points"] == 4
+    rows = (out / "theorem.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("sweep,m,n,E_pre(1)") and len(rows) == 5
+    assert [r.split(",")[:3] for r in rows[1:]] == [["m", "60", "48"], ["m", "300", "48"],
+                                                   ["n", "300", "40"], ["n", "300", "48"]]
+    assert rows[2].split(",")[3:] == rows[4].split(",")[3:]  # the shared point, trained once
+    assert sorted(p.name for p in (out / "models").iterdir()) == [
+        "m300_n40.pt", "m300_n48.pt", "m60_n48.pt"]
+    assert load_checkpoint(out / "models" / "m60_n48.pt")["summary"]["trajectories"] == 2
+    assert (out / "theorem.png").is_file() and "| m | 60 | 48 |" in (
+        out / "theorem.md").read_text()
+    data = TrajectoryDataset.load(pipeline / "data" / "initial")
+    ids = torch.arange(data.num_trajectories)
+    assert len(first_transitions(data, ids, 31)) == 2  # 30 transitions per trajectory
+    from tkoop.errors import TkoopConfigError
+
+    with pytest.raises(TkoopConfigError, match="transitions asked for"):
+        first_transitions(data, ids[:2], 61)

@@ -1,0 +1,137 @@
+"""The theorem check of Appendix C.2 (Figure 7): E_pre against the number of samples m at a
+fixed latent dimension n, and against n at a fixed m.
+
+    python recipes/theorem/theorem.py                          # Flat-G1, CPU scale
+    python recipes/theorem/theorem.py --config-name flat-go2   # any suite's D(0)
+
+Each point trains the incremental method's model (Eq. 6, Table 5's network) from scratch on
+the first m transitions of a seeded order of D(0)'s training trajectories (whole
+trajectories), with latent dimension n, and measures E_pre(k) on the held-out D(0)
+trajectories (Section 4.1's units). Every point takes the same number of gradient steps
+(``train.epochs`` x ``train.minibatches_per_epoch``), so a smaller m is not also trained
+less. Resumable: each model is saved in ``out_dir/models/``. Writes ``theorem.csv``,
+``theorem.md`` and ``theorem.png`` (E_pre(1) and E_pre(15) against m, and against n).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import time
+
+import hydra
+import matplotlib
+import torch
+from omegaconf import DictConfig
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from tkoop.data import TrajectoryDataset  # noqa: E402
+from tkoop.errors import TkoopConfigError  # noqa: E402
+from tkoop.methods import (  # noqa: E402
+    MethodConfig,
+    build_loss,
+    build_model,
+    dataset_statistics,
+    load_model,
+    model_payload,
+)
+from tkoop.metrics import kstep_prediction_error  # noqa: E402
+from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
+from tkoop.training import TrainConfig, train_world_model  # noqa: E402
+
+
+def first_transitions(dataset: TrajectoryDataset, ids: torch.Tensor, m: int) -> torch.Tensor:
+    """The trajectory ids (a prefix of ``ids``) whose transitions first reach ``m``."""
+    lengths = torch.bincount(dataset.rows.get("traj_id"))[ids] - 1
+    count = int(torch.searchsorted(lengths.cumsum(0), torch.tensor(m)).item()) + 1
+    if count > len(ids):
+        raise TkoopConfigError(f"m = {m} transitions asked for, D(0)'s training split has "
+                               f"{int(lengths.sum())}: lower ms / fixed_m or collect more")
+    return ids[:count]
+
+
+def points(cfg: DictConfig, available: int) -> list[tuple[str, int, int]]:
+    """(sweep, m, n) of every point: m over ``ms`` at ``fixed_n``, n over ``ns`` at
+    ``fixed_m`` (null: every training transition)."""
+    fixed_m = available if cfg.fixed_m is None else int(cfg.fixed_m)
+    return ([("m", int(m), int(cfg.fixed_n)) for m in cfg.ms]
+            + [("n", fixed_m, int(n)) for n in cfg.ns])
+
+
+@hydra.main(config_path="config", config_name="flat-g1", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    torch.set_num_threads(int(cfg.threads))
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    (out / "models").mkdir(parents=True, exist_ok=True)
+    dataset = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.dataset))
+    train_ids, held_ids = dataset.split_ids(cfg.held_out, seed=int(cfg.train.seed))
+    order = train_ids[torch.randperm(len(train_ids),
+                                     generator=torch.Generator().manual_seed(int(cfg.seed)))]
+    held_out = dataset.trajectories(held_ids)
+    stats = dataset_statistics(dataset, train_ids)  # one normalisation for every point
+    state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
+    available = int((torch.bincount(dataset.rows.get("traj_id"))[train_ids] - 1).sum())
+    method_cfg = MethodConfig(**cfg.model)
+    rows = []
+    for sweep, m, n in points(cfg, available):
+        path = out / "models" / f"m{m}_n{n}.pt"
+        start = time.perf_counter()
+        if path.is_file():
+            model = load_model(load_checkpoint(path))
+        else:
+            ids = first_transitions(dataset, order, m)
+            result = train_world_model(
+                lambda n=n: build_model("incremental", state_dim, action_dim, method_cfg,
+                                        stats, latent_dim=n, seed=int(cfg.train.seed)),
+                lambda model: build_loss("incremental", model, method_cfg), dataset,
+                int(cfg.horizon), TrainConfig(**cfg.train), traj_ids=ids,
+                log_prefix=f"m={m} n={n}", progress=bool(cfg.progress))
+            model = result.model
+            save_checkpoint(path, model_payload("incremental", model, summary={
+                "m": m, "n": n, "trajectories": len(ids), "epochs": result.epochs,
+                "final_loss": result.history[-1]["loss"]}))
+        epre = kstep_prediction_error(model.eval(), held_out, ks=tuple(cfg.ks))
+        rows.append({"sweep": sweep, "m": m, "n": n,
+                     **{f"E_pre({k})": v for k, v in epre.items()}})
+        print(f"{sweep}: m {m}, n {n}: E_pre(1) {epre[1]:.4f}, E_pre(15) {epre[15]:.4f} "
+              f"({time.perf_counter() - start:.0f} s)", flush=True)
+    write_outputs(rows, list(cfg.ks), out, f"{cfg.suite} ({cfg.scale} scale)")
+    print(json.dumps({"out_dir": str(out), "points": len(rows)}))
+
+
+def write_outputs(rows: list[dict], ks: list[int], out: pathlib.Path, title: str) -> None:
+    keys = ["sweep", "m", "n", *[f"E_pre({k})" for k in ks]]
+    with open(out / "theorem.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, keys)
+        writer.writeheader()
+        writer.writerows(rows)
+    md = [f"# Theorem check (Appendix C.2, Figure 7), {title}", "",
+          "| sweep | m (transitions) | n | " + " | ".join(keys[3:]) + " |",
+          "|---|---|---|" + "---|" * len(ks)]
+    md += [f"| {r['sweep']} | {r['m']} | {r['n']} | " +
+           " | ".join(f"{r[k]:.4f}" for k in keys[3:]) + " |" for r in rows]
+    (out / "theorem.md").write_text("\n".join(md) + "\n")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, sweep, label in ((axes[0], "m", "samples m (transitions)"),
+                             (axes[1], "n", "latent dimension n")):
+        part = [r for r in rows if r["sweep"] == sweep]
+        x = [r[sweep] for r in part]
+        for k in (ks[0], ks[-1]):
+            ax.plot(x, [r[f"E_pre({k})"] for r in part], marker="o", label=f"E_pre({k})")
+        fixed = f"n = {part[0]['n']}" if sweep == "m" and part else \
+            f"m = {part[0]['m']}" if part else ""
+        ax.set(xlabel=label, ylabel="E_pre", title=f"{title}: {fixed}")
+        if sweep == "m":
+            ax.set_xscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "theorem.png", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
