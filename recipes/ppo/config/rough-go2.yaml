@@ -10,6 +10,11 @@ env:
 # The flat policy on this ground (python recipes/ppo/evaluate.py --terrain rough): survival
 # 0.73 over 500 steps on 256 commands, v_x MAE 0.084 m/s (flat: 1.0, 0.043); so it is
 # fine-tuned here rather than trained from scratch (12M steps on flat ground).
+# Not yet working (2026-12-15, stopped at iteration 110 of 325): the first update with the
+# fresh critic moved the policy by KL 1.14 (the adaptive lr then fell to 1e-5), tracking
+# recovered to 0.88 by iteration 11 and then drifted down to 0.61 by iteration 110 (reward
+# per step 0.0205 -> 0.0147, falls ~0). To try next: a critic warm-up before actor
+# updates, or training from scratch on rough ground.
 init_from: checkpoints/ppo/flat-go2/policy.pt
 collector:
   total_frames: 4_000_000
