@@ -186,3 +186,20 @@ def test_loss_state_of_an_older_checkpoint_resumes() -> None:
     weight = next(k for k in old if k.endswith("weight"))
     with pytest.raises(TkoopDataError, match="resume with the config"):
         load_loss_state(loss(1), {k: v for k, v in old.items() if k != weight})
+
+
+def test_critic_warm_up_leaves_the_fine_tuned_actor_in_place(tmp_path: pathlib.Path) -> None:
+    """Fine-tuning the committed Go2 policy with two warm-up iterations out of two: every
+    actor parameter equals the source's (its observation statistics still update) and the
+    learning rate stays at its start (without the warm-up the first update moved the actor
+    by KL 1.14 on rough ground)."""
+    run_dir = tmp_path / "ppo-warm"
+    source = ROOT / "checkpoints" / "ppo" / "flat-go2" / "policy.pt"
+    subprocess.run(_command(run_dir, 8, 2, f"init_from={source}",
+                            "loss.critic_warmup_iterations=2"), check=True, capture_output=True)
+    tuned, _ = load_walking_policy(str(run_dir / "policy.pt"))
+    original, _ = load_walking_policy(str(source))
+    for (name, a), (_, b) in zip(tuned.named_parameters(), original.named_parameters()):
+        torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
+    history = _history(run_dir)
+    assert [float(r["lr"]) for r in history] == [1e-3, 1e-3]

@@ -113,10 +113,14 @@ def main(cfg: DictConfig) -> None:
                                         sampler=SamplerWithoutReplacement(),
                                         batch_size=minibatch)
         buffer.extend(data.reshape(-1))
+        # critic warm-up (fine-tuning): the first iterations fit only the fresh critic, so the
+        # trained actor is not moved by advantages of an untrained value function
+        warm_up = iteration < int(cfg.loss.get("critic_warmup_iterations", 0))
         for _ in range(int(cfg.loss.epochs)):
             for batch in buffer:
                 losses = loss_module(batch)
-                total = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+                total = losses["loss_critic"] if warm_up else (
+                    losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"])
                 nan_guard({"total": total.detach()}, iteration)
                 optimizer.zero_grad()
                 total.backward()
@@ -126,8 +130,9 @@ def main(cfg: DictConfig) -> None:
                     new = actor.get_dist(batch.select("observation"))
                     kl = float(gaussian_kl(batch["loc"], batch["scale"], new.base_dist.loc,
                                            new.base_dist.scale))
-                lr = adapt_learning_rate(lr, kl, cfg.optim.desired_kl, cfg.optim.lr_min,
-                                         cfg.optim.lr_max)
+                if not warm_up:  # the actor does not move: no KL to adapt to
+                    lr = adapt_learning_rate(lr, kl, cfg.optim.desired_kl, cfg.optim.lr_min,
+                                             cfg.optim.lr_max)
                 for group in optimizer.param_groups:
                     group["lr"] = lr
         obs_norm.update(data["observation"])  # statistics move only between updates

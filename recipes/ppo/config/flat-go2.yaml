@@ -45,6 +45,8 @@ loss:
   epochs: 5
   minibatches: 4
   max_grad_norm: 1.0
+  critic_warmup_iterations: 0  # > 0 (fine-tuning from init_from): that many iterations fit
+                               # only the critic (ours; not in rsl_rl)
 optim:
   lr: 1.0e-3
   desired_kl: 0.01             # rsl_rl adaptive schedule on the analytic Gaussian KL

@@ -13,9 +13,12 @@ env:
 # Not yet working (2026-12-15, stopped at iteration 110 of 325): the first update with the
 # fresh critic moved the policy by KL 1.14 (the adaptive lr then fell to 1e-5), tracking
 # recovered to 0.88 by iteration 11 and then drifted down to 0.61 by iteration 110 (reward
-# per step 0.0205 -> 0.0147, falls ~0). To try next: a critic warm-up before actor
-# updates, or training from scratch on rough ground.
+# per step 0.0205 -> 0.0147, falls ~0). Next attempt: 20 iterations of critic warm-up
+# (loss.critic_warmup_iterations) before the actor moves; if that does not hold, training
+# from scratch on rough ground.
 init_from: checkpoints/ppo/flat-go2/policy.pt
+loss:
+  critic_warmup_iterations: 20
 collector:
   total_frames: 4_000_000
 logger:
