@@ -133,12 +133,11 @@ def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
     with separate_models_per_rank():
         for name in mine:
             learners = {}
-            if shares_t0(name) and rank != 0:
-                # stop_at_convergence: the ablations run as many iterations as Algorithm 1
-                wait_until(lambda: algorithm_1().converged if stop else
-                           bool(algorithm_1().records), "Algorithm 1's T(0)")
-                learners["incremental"] = algorithm_1()
-            elif shares_t0(name):
+            if shares_t0(name):
+                if rank != 0:  # rank 0 has just trained it; stop_at_convergence: the
+                    # ablations run as many iterations as Algorithm 1, so wait for all
+                    wait_until(lambda: algorithm_1().converged if stop else
+                               bool(algorithm_1().records), "Algorithm 1's T(0)")
                 learners["incremental"] = algorithm_1()
             chain_learner(cfg, suite, runs, name, learners).run()
     wait_for_ranks()
