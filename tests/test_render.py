@@ -146,3 +146,23 @@ def test_a_recipe_without_rendering_stops_before_its_work(tmp_path) -> None:
     assert run.returncode != 0 and "offscreen rendering failed" in run.stderr
     assert "clip.enabled=false" in run.stderr
     assert not (tmp_path / "data").exists()  # nothing was built or trained
+
+
+def test_headless_rendering_works_when_torchrl_imports_mujoco_before_tkoop() -> None:
+    """TorchRL imports MuJoCo on its own import, before tkoop can set MUJOCO_GL=egl; a recipe
+    that imports TorchRL first must still render on a machine without a display."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM")}
+    code = ("import torchrl, mujoco.rendering.classic.gl_context as g\n"
+            "assert g._MUJOCO_GL == ''  # MuJoCo chose before tkoop was imported\n"
+            "from tkoop.render import check_rendering\n"
+            "check_rendering()\n"
+            "print('rendered')\n")
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip().endswith("rendered")

@@ -148,6 +148,27 @@ def load_clips(path: str | os.PathLike) -> list[TrackingClip]:
     return clips
 
 
+def _headless() -> bool:
+    return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _egl_when_headless() -> None:
+    """Points MuJoCo's offscreen renderer at EGL on a Linux machine without a display when
+    the user chose no backend. ``tkoop/__init__`` sets ``MUJOCO_GL=egl`` for this, but MuJoCo
+    reads it once, on its first import, and a script that imports TorchRL (which imports
+    MuJoCo) before tkoop would otherwise get GLFW, which needs a display."""
+    from mujoco.rendering.classic import gl_context
+
+    chosen = os.environ.get("MUJOCO_GL", "").lower().strip()
+    if gl_context._MUJOCO_GL == "" and chosen in ("", "egl") and _headless() \
+            and gl_context._SYSTEM == "Linux":
+        try:
+            from mujoco.egl import GLContext
+        except (ImportError, OSError, AttributeError):  # no libEGL: keep MuJoCo's choice
+            return
+        gl_context.GLContext = GLContext
+
+
 def check_rendering() -> None:
     """Raises :class:`~tkoop.errors.TkoopConfigError` now if offscreen rendering cannot work
     here, so that a recipe stops before its work rather than at its clip."""
@@ -167,6 +188,7 @@ class ClipRenderer:
         self.model, self.width, self.height = model, width, height
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        _egl_when_headless()
         try:
             self.renderer = mujoco.Renderer(model, height, width)
         except Exception as exc:  # mujoco.FatalError: no GL context
