@@ -162,7 +162,7 @@ def test_headless_rendering_works_when_torchrl_imports_mujoco_before_tkoop() -> 
             "from tkoop.render import check_rendering\n"
             "check_rendering()\n"
             "print('rendered')\n")
-    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+    run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, check=False,
                          text=True, timeout=120)
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip().endswith("rendered")

@@ -347,3 +347,23 @@ def test_torchrun_spreads_the_chains_and_matches_one_process(tmp_path, data_dir)
     a = json.loads((tmp_path / "one" / "metrics.json").read_text())
     b = json.loads((tmp_path / "two" / "metrics.json").read_text())
     assert _strip(b) == _strip(a)
+
+
+def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, data_dir) -> None:
+    """The reproduction with its tracking in shards of 2 references: 2 spawned workers write
+    the metrics one process writes, and the shards' stream is not the one-batch run's."""
+    rows = ("rows=[dkuc]", "reference_rows=[replay]", "protocols=[0.0,1.0]",
+            "tracking.push_interval_s=0.2")  # kicks within the 60 tracked steps
+    shards = ("tracking_shards.references_per_shard=2", "tracking_shards.workers=2")
+    metrics = {}
+    for backend in ("direct", "process"):
+        run = _run(tmp_path / backend, data_dir, *rows, *shards,
+                   f"tracking_shards.backend={backend}")
+        assert run.returncode == 0, run.stderr[-3000:]
+        metrics[backend] = _strip(json.loads((tmp_path / backend / "metrics.json").read_text()))
+    assert metrics["direct"]["rows"] == metrics["process"]["rows"]
+    run = _run(tmp_path / "one-batch", data_dir, *rows)
+    assert run.returncode == 0, run.stderr[-3000:]
+    one = _strip(json.loads((tmp_path / "one-batch" / "metrics.json").read_text()))
+    pushed = lambda m: m["rows"]["dkuc"]["tracking"]["1.0"]["E_JrPE"]
+    assert pushed(one) != pushed(metrics["direct"])  # kicks drawn per shard

@@ -38,10 +38,10 @@ from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statist
 from tkoop.metrics import kstep_prediction_error
 from tkoop.models.koopman import StateNormalizer
 from tkoop.robots import get_robot_spec, load_robot
+from tkoop.sharded_tracking import ControllerSpec, ShardConfig, track_sharded
 from tkoop.tracking import (
     TrackingConfig,
     make_tracking_env,
-    model_controller,
     references_tensor,
     track,
 )
@@ -143,7 +143,8 @@ class SuiteRunner:
                  train_cfg: TrainConfig, tracking: TrackingConfig, control: ControlConfig,
                  ks: tuple[int, ...] = (1, 3, 6, 9, 12, 15), progress: bool = False,
                  normalization: str = "current",
-                 epoch_schedule: tuple[int, ...] | None = None) -> None:
+                 epoch_schedule: tuple[int, ...] | None = None,
+                 shards: ShardConfig | None = None) -> None:
         if normalization not in NORMALIZATIONS:
             raise TkoopConfigError(f"normalization must be one of {NORMALIZATIONS}, got "
                                    f"{normalization!r}")
@@ -151,6 +152,7 @@ class SuiteRunner:
         self.suite, self.method, self.model_cfg = suite, method, model_cfg
         self.train_cfg, self.tracking, self.control = train_cfg, tracking, control
         self.ks, self.progress = ks, progress
+        self.shards = shards  # tracking over workers (tkoop.sharded_tracking); None: one batch
         # J(j) of iteration j (the last entry repeats); None: train_cfg.epochs throughout
         self.epoch_schedule = tuple(epoch_schedule or (train_cfg.epochs,))
         meta = suite.initial.meta
@@ -175,24 +177,32 @@ class SuiteRunner:
                               "train_seconds": result.seconds,
                               "final_loss": result.history[-1]["loss"]}
 
-    def controller(self, model: nn.Module, env):
+    def controller_spec(self, model: nn.Module | None, controller=None) -> ControllerSpec:
+        """The MPC of ``model`` with this runner's weights, or the fixed ``controller``."""
         c = self.control
-        return model_controller(self.method, model, torch.as_tensor(env.robot.u_min),
-                                torch.as_tensor(env.robot.u_max), self.tracking.horizon,
-                                Q=c.Q, R=c.R, S=c.S, seed=self.tracking.seed,
-                                nndm={"num_candidates": c.nndm_candidates,
-                                      "horizon": c.nndm_horizon,
-                                      "iterations": c.nndm_iterations})
+        return ControllerSpec(method=self.method, model=model, horizon=self.tracking.horizon,
+                              Q=c.Q, R=c.R, S=c.S, fixed=controller,
+                              nndm={"num_candidates": c.nndm_candidates,
+                                    "horizon": c.nndm_horizon,
+                                    "iterations": c.nndm_iterations})
+
+    def controller(self, model: nn.Module, env):
+        return self.controller_spec(model).build(env, self.tracking.seed)
 
     def track(self, model: nn.Module | None, refs: TensorDict, push: float = 0.0,
               controller=None) -> dict:
-        """Tracks ``refs`` with the MPC of ``model`` (or with ``controller``)."""
+        """Tracks ``refs`` with the MPC of ``model`` (or with ``controller``), in one batch
+        or, with ``shards``, over workers (:mod:`tkoop.sharded_tracking`)."""
+        cfg = replace(self.tracking, push_velocity=push)
+        if self.shards is not None:
+            return track_sharded(self.suite.robot, self.suite.terrain, self.tracking.seed,
+                                 self.controller_spec(model, controller), refs, cfg,
+                                 self.suite.eps_fail, self.shards, progress=self.progress)
         env = make_tracking_env(self.suite.robot, refs.batch_size[0], self.suite.terrain,
                                 steps=self.tracking.steps, seed=self.tracking.seed)
         try:
             act = controller or self.controller(model, env)
-            return track(env, act, refs, replace(self.tracking, push_velocity=push),
-                         self.suite.eps_fail, progress=self.progress)
+            return track(env, act, refs, cfg, self.suite.eps_fail, progress=self.progress)
         finally:
             env.close()
 

@@ -116,16 +116,25 @@ def _trajectories(env: LeggedEnv, states: torch.Tensor, mj_states: torch.Tensor
                                 as_tensor(kin.quat), qvel[..., 0:3], as_tensor(kin.ang_vel_w))
 
 
-def mpc_controller(policy) -> Callable[[TensorDict], torch.Tensor]:
+class mpc_controller:  # lower case: used like the function it was
     """An MPC policy as a tracking controller: reads the per-robot action box
-    (``action_low``/``action_high``) when the tracking sets one."""
-    def act(td: TensorDict) -> torch.Tensor:
-        return policy(td["state"], td["reference"], td.get("action_low", None),
-                      td.get("action_high", None))
-    act.reset = policy.reset
-    if hasattr(policy, "qp_solves"):
-        act.qp_counts = lambda: (policy.qp_solves, policy.qp_unconverged)
-    return act
+    (``action_low``/``action_high``) when the tracking sets one; picklable."""
+
+    def __init__(self, policy) -> None:
+        self.policy = policy
+
+    def __call__(self, td: TensorDict) -> torch.Tensor:
+        return self.policy(td["state"], td["reference"], td.get("action_low", None),
+                           td.get("action_high", None))
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def qp_counts(self) -> tuple[int, int] | None:
+        """(QP solves, unconverged ones) so far; None for a controller without a QP."""
+        if not hasattr(self.policy, "qp_solves"):
+            return None
+        return self.policy.qp_solves, self.policy.qp_unconverged
 
 
 def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
@@ -151,12 +160,35 @@ def replay_controller(td: TensorDict) -> torch.Tensor:
     return td["ref_action"]
 
 
-def ppo_controller(actor) -> Callable[[TensorDict], torch.Tensor]:
-    def act(td: TensorDict) -> torch.Tensor:
+class ppo_controller:  # lower case: used like the function it was
+    """The walking policy as a tracking controller (its deterministic action); picklable, so
+    that sharded tracking can send it to worker processes."""
+
+    def __init__(self, actor) -> None:
+        self.actor = actor
+
+    def __call__(self, td: TensorDict) -> torch.Tensor:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return actor(TensorDict(observation=td["observation"],
-                                    batch_size=td.batch_size))["action"]
-    return act
+            return self.actor(TensorDict(observation=td["observation"],
+                                         batch_size=td.batch_size))["action"]
+
+
+def run_extras(t_sur: torch.Tensor, unstable_at: torch.Tensor, fallen_at: torch.Tensor,
+               steps: int, qp_counts: tuple[int, int] | None = None) -> dict:
+    """The metrics beside the paper's: the share of robots whose simulation went unstable;
+    falls that the joint criterion misses (the base down or tipped while the joints still
+    follow their targets) and survival counting them too (``T_sur_or_fall``, not the paper's
+    T_sur); the share of unconverged QP solves from ``qp_counts`` = (solves, unconverged)."""
+    t_sur = t_sur.long()
+    with_falls = torch.minimum(t_sur, fallen_at).double()
+    out = {"unstable_share": float((unstable_at < steps).double().mean()),
+           "fall_share": float((fallen_at < steps).double().mean()),
+           "missed_fall_share": float((fallen_at < t_sur).double().mean()),
+           "T_sur_or_fall": float(with_falls.mean()), "T_sur_or_fall_ci": bootstrap_ci(with_falls)}
+    if qp_counts is not None:
+        solves, unconverged = qp_counts
+        out["qp_unconverged_share"] = unconverged / max(solves, 1)
+    return out
 
 
 @torch.no_grad()
@@ -217,20 +249,12 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
     reference = _trajectories(env, refs["state"][:, span], refs["mj_state"][:, span])
     result = tracking_metrics(measured, reference, eps_fail, dt=env.control_dt,
                               failed_at=unstable_at)
-    metrics = dict(result.summary)
-    metrics["unstable_share"] = float((unstable_at < cfg.steps).double().mean())
-    # falls that the joint criterion misses (the base down or tipped while the joints
-    # still follow their targets), and survival counting them too (not the paper's T_sur)
     fallen_at = first_fall(measured.root_pos, measured.root_quat, env.spec.fall_height)
-    t_sur = result.per_robot["T_sur"].long()
-    with_falls = torch.minimum(t_sur, fallen_at).double()
-    metrics.update(fall_share=float((fallen_at < cfg.steps).double().mean()),
-                   missed_fall_share=float((fallen_at < t_sur).double().mean()),
-                   T_sur_or_fall=float(with_falls.mean()),
-                   T_sur_or_fall_ci=bootstrap_ci(with_falls))
+    qp_counts = None
     if counts0 is not None:
-        solves, unconverged = (b - a for a, b in zip(counts0, controller.qp_counts()))
-        metrics["qp_unconverged_share"] = unconverged / max(solves, 1)
+        qp_counts = tuple(b - a for a, b in zip(counts0, controller.qp_counts()))
+    metrics = {**result.summary, **run_extras(result.per_robot["T_sur"], unstable_at,
+                                              fallen_at, cfg.steps, qp_counts)}
     index = torch.arange(cfg.steps + 1)[None]
     # state s = k + 1 follows step k; robot i first fails at state T_sur_i + 1
     keep = index <= (result.per_robot["T_sur"][:, None] + 1 + cfg.failure_margin)
@@ -240,6 +264,7 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
                       command=refs["command"][:, cfg.start_index:cfg.start_index + 1].expand(
                           n, cfg.steps + 1, -1), batch_size=[n, cfg.steps + 1])
     return {"metrics": metrics, "per_robot": result.per_robot, "data": data, "valid": keep,
+            "unstable_at": unstable_at, "fallen_at": fallen_at, "qp_counts": qp_counts,
             "joint_pos": measured.joint_pos, "ref_joint_pos": reference.joint_pos,
             "reference_mj_state": refs["mj_state"][:, span.start - 1:span.stop],
             "scene": {"robot": env.robot.spec.name, "terrain": env.terrain,

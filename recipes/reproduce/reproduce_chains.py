@@ -15,6 +15,7 @@ from torchrl.record.loggers import get_logger
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
+from tkoop.sharded_tracking import shard_config
 from tkoop.suite import ControlConfig, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig
 from tkoop.training import TrainConfig
@@ -75,7 +76,10 @@ def runner_for(cfg: DictConfig, suite, method: str) -> SuiteRunner:
                        TrackingConfig(**cfg.tracking), ControlConfig(**cfg.control),
                        ks=tuple(cfg.ks), progress=bool(cfg.progress),
                        normalization=str(cfg.get("normalization", "current")),
-                       epoch_schedule=tuple(schedule))
+                       epoch_schedule=tuple(schedule),
+                       shards=shard_config(OmegaConf.to_container(cfg.tracking_shards,
+                                                                  resolve=True)
+                                           if cfg.get("tracking_shards") else None))
 
 
 def chains_needed(cfg: DictConfig) -> list[str]:

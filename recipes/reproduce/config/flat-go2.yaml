@@ -78,6 +78,12 @@ tracking:
                              # the joint range (the authors' clamp); joint: the joint range
                              # (the paper's constraint set U)
   reference_key: state_noisy # tracked: R-hat (paper); state: the clean R (a diagnostic)
+tracking_shards:             # tracking over workers (tkoop.sharded_tracking): shards of
+  references_per_shard: null # references, each in its own env, kicks seeded seed + k; null:
+  workers: 1                 # one batch of all references (the results here). Another
+  backend: direct            # shard size is another stream; direct | process | ray give
+  threads: 1                 # the same numbers bit for bit (torch threads per shard)
+  ray_init_config: {}
 control:
   Q: 1.0                     # on the normalised state; F = Q (the authors' weights)
   R: 1.0e-3                  # > 0: the Hessian stays positive definite (authors: 0)
