@@ -367,3 +367,8 @@ def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, da
     one = _strip(json.loads((tmp_path / "one-batch" / "metrics.json").read_text()))
     pushed = lambda m: m["rows"]["dkuc"]["tracking"]["1.0"]["E_JrPE"]
     assert pushed(one) != pushed(metrics["direct"])  # kicks drawn per shard
+    # where the shards run is free on resume; sharding a one-batch run is refused
+    run = _run(tmp_path / "direct", data_dir, *rows, *shards, "tracking_shards.backend=process")
+    assert run.returncode == 0, run.stderr[-3000:]
+    run = _run(tmp_path / "one-batch", data_dir, *rows, *shards)
+    assert run.returncode != 0 and "tracking_shards.references_per_shard" in run.stderr

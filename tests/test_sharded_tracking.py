@@ -4,6 +4,7 @@ summary one batch computes from the same robots."""
 from __future__ import annotations
 
 import importlib.util
+from dataclasses import replace
 
 import pytest
 import torch
@@ -47,9 +48,10 @@ def _assert_identical(a: dict, b: dict) -> None:
     assert a["metrics"] == b["metrics"]
     for key in a["per_robot"]:
         assert torch.equal(a["per_robot"][key], b["per_robot"][key]), key
-    for key in ("data", "valid", "joint_pos", "unstable_at", "fallen_at"):
+    for key in ("data", "valid", "joint_pos", "ref_joint_pos", "reference_mj_state",
+                "unstable_at", "fallen_at"):
         assert (a[key] == b[key]).all(), key
-    assert a["qp_counts"] == b["qp_counts"]
+    assert a["qp_counts"] == b["qp_counts"] and a["scene"] == b["scene"]
 
 
 @pytest.fixture(scope="module")
@@ -93,11 +95,32 @@ def test_merged_shards_summarise_like_one_batch(refs) -> None:
     _assert_identical(one, merged)
 
 
-def test_kicks_are_drawn_per_shard(refs, mpc, direct) -> None:
-    """Another shard size is another stream (the kicks and QP batches differ)."""
-    other = track_sharded("go2", "flat", 0, mpc, refs, CFG, 0.16,
-                          ShardConfig(references_per_shard=3), progress=False)
-    assert not torch.equal(other["data"]["state"], direct["data"]["state"])
+def test_one_shard_of_every_reference_is_the_one_batch_run(refs, mpc) -> None:
+    """Shard 0 is seeded like one batch: with every reference in it, an MPC under pushes
+    tracks exactly as :func:`track`, QP counts included."""
+    env = make_tracking_env("go2", 5, steps=CFG.steps)
+    one = track(env, mpc.build(env, CFG.seed), refs, CFG, eps_fail=0.16, progress=False)
+    env.close()
+    merged = track_sharded("go2", "flat", 0, mpc, refs, CFG, 0.16,
+                           ShardConfig(references_per_shard=8), progress=False)
+    assert one["qp_counts"] == (5 * CFG.steps, 0)
+    _assert_identical(one, merged)
+
+
+def test_kicks_are_drawn_per_shard(refs) -> None:
+    """Shard k is its references tracked alone with the kicks seeded seed + k (replay: no
+    coupling between robots but the kicks), so a shard size is its own stream."""
+    fixed = ControllerSpec(fixed=replay_controller)
+    sharded = track_sharded("go2", "flat", 0, fixed, refs, CFG, 0.16,
+                            ShardConfig(references_per_shard=2), progress=False)
+    env = make_tracking_env("go2", 2, steps=CFG.steps)
+    alone = track(env, replay_controller, refs[2:4], replace(CFG, seed=CFG.seed + 1),
+                  eps_fail=0.16, progress=False)
+    env.close()
+    assert torch.equal(sharded["data"]["state"][2:4], alone["data"]["state"])
+    one = track_sharded("go2", "flat", 0, fixed, refs, CFG, 0.16,
+                        ShardConfig(references_per_shard=5), progress=False)
+    assert not torch.equal(one["data"]["state"][2:4], alone["data"]["state"])
 
 
 def test_shard_configs_are_checked() -> None:

@@ -56,7 +56,8 @@ class ShardConfig:
     backend: str = "direct"  # direct | process | ray
     threads: int = 1  # torch threads per shard (the same in every backend: same numbers)
     devices: list[str] | None = None  # shard k's model and MPC on devices[k % len]; None:
-    # where the model is (e.g. ["cuda:0", "cuda:1"] with one worker per GPU)
+    # where the model is (e.g. ["cuda:0", "cuda:1"]; with Ray each task gets one GPU of its
+    # own and any cuda entry means "its GPU")
     ray_init_config: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -119,10 +120,10 @@ def track_shard(shard: TrackingShard) -> dict:
     """Tracks one shard (what every backend's worker runs)."""
     previous = torch.get_num_threads()
     torch.set_num_threads(shard.threads)
-    n = shard.refs.batch_size[0]
-    env = make_tracking_env(shard.robot, n, shard.terrain, steps=shard.cfg.steps,
-                            seed=shard.env_seed)
+    env = None
     try:
+        env = make_tracking_env(shard.robot, shard.refs.batch_size[0], shard.terrain,
+                                steps=shard.cfg.steps, seed=shard.env_seed)
         seed = shard.cfg.seed + shard.index
         spec = shard.controller
         if shard.device is not None and spec.model is not None:
@@ -131,13 +132,16 @@ def track_shard(shard: TrackingShard) -> dict:
         return track(env, controller, shard.refs, replace(shard.cfg, seed=seed),
                      shard.eps_fail, progress=False)
     finally:
-        env.close()
+        if env is not None:
+            env.close()
         torch.set_num_threads(previous)
 
 
 def shard_references(refs: TensorDict, references_per_shard: int) -> list[TensorDict]:
+    """Copies, not views: a pickled view would carry every reference to each worker."""
     n = refs.batch_size[0]
-    return [refs[i:i + references_per_shard] for i in range(0, n, references_per_shard)]
+    return [refs[i:i + references_per_shard].clone()
+            for i in range(0, n, references_per_shard)]
 
 
 _CAT_KEYS = ("data", "valid", "joint_pos", "ref_joint_pos", "reference_mj_state",
@@ -179,11 +183,26 @@ def _run(shards: list[TrackingShard], config: ShardConfig, progress: bool) -> li
 
         if not ray.is_initialized():
             ray.init(**dict(config.ray_init_config))
-        remote = ray.remote(num_cpus=config.threads)(track_shard)
-        pending = [remote.remote(shard) for shard in shards]
-        for shard, ref in zip(shards, pending):
-            outs.append(ray.get(ref))
-            bar.update(shard.refs.batch_size[0])
+        gpu = any(s.device is not None and s.device.startswith("cuda") for s in shards)
+        if gpu:  # Ray hides the GPUs from a task that asks for none; it sees its own as cuda
+            shards = [replace(s, device="cuda") for s in shards]
+        remote = ray.remote(num_cpus=config.threads, num_gpus=1 if gpu else 0)(track_shard)
+        results: dict[int, dict] = {}
+        pending: dict[Any, int] = {}
+
+        def collect_one() -> None:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            k = pending.pop(done[0])
+            results[k] = ray.get(done[0])
+            bar.update(shards[k].refs.batch_size[0])
+
+        for k, shard in enumerate(shards):  # at most ``workers`` shards in flight
+            if len(pending) >= config.workers:
+                collect_one()
+            pending[remote.remote(shard)] = k
+        while pending:
+            collect_one()
+        outs = [results[k] for k in range(len(shards))]
     bar.close()
     return outs
 

@@ -200,8 +200,11 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
     ``unstable_share`` and, for MPC controllers, ``qp_unconverged_share``), ``per_robot``,
     ``data`` [N, steps + 1] and ``valid`` (the D_incre rows), ``joint_pos`` and
     ``ref_joint_pos`` [N, steps, J], the clean reference's ``reference_mj_state``
-    [N, steps + 1] aligned with ``data``, and the ``scene`` (robot, terrain, terrain_seed,
-    control_dt) that :mod:`tkoop.render` needs to render the run."""
+    [N, steps + 1] aligned with ``data``, the ``scene`` (robot, terrain, terrain_seed,
+    control_dt) that :mod:`tkoop.render` needs to render the run, and what the summary's
+    extras are made of (:func:`run_extras`): ``unstable_at`` and ``fallen_at`` (N,) (the
+    first unstable / fallen step, ``steps``: never) and ``qp_counts`` (solves, unconverged;
+    None without a QP)."""
     cfg.validate()
     n, length = refs.batch_size
     if n != env.num_envs:

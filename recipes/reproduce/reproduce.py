@@ -71,6 +71,8 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
 FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "runs_dir",
              "hydra",
              "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
+# where the shards run never changes a number (tkoop.sharded_tracking); their size does
+FREE_SHARD_KEYS = ("workers", "backend", "ray_init_config")
 
 
 def settings_changed(saved: dict, current: dict, prefix: str = "") -> list[str]:
@@ -100,10 +102,16 @@ def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
     is allowed."""
     settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
                 if k not in FREE_KEYS}
+    shards = settings.pop("tracking_shards", None) or {}
+    shards = {k: v for k, v in shards.items() if k not in FREE_SHARD_KEYS}
+    if shards.get("references_per_shard") is not None:  # null: one batch, as runs before
+        settings["tracking_shards"] = shards
     path = runs / "settings.json"
     if path.is_file():
         saved = json.loads(path.read_text())
         changed = settings_changed(saved, settings)
+        if "tracking_shards" in settings and "tracking_shards" not in saved:
+            changed.append("tracking_shards.references_per_shard")
         if changed:
             raise TkoopConfigError(
                 f"{runs} was made with other settings ({', '.join(changed)} differ); choose "

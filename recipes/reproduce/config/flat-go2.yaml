@@ -83,6 +83,7 @@ tracking_shards:             # tracking over workers (tkoop.sharded_tracking): s
   workers: 1                 # one batch of all references (the results here). Another
   backend: direct            # shard size is another stream; direct | process | ray give
   threads: 1                 # the same numbers bit for bit (torch threads per shard)
+  devices: null              # shard k's model on devices[k % len], e.g. [cuda:0, cuda:1]
   ray_init_config: {}
 control:
   Q: 1.0                     # on the normalised state; F = Q (the authors' weights)
