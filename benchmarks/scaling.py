@@ -78,6 +78,54 @@ def _collect_rate(shards: int, robots: int, length: int, workers: int) -> float:
     return shards * robots * (length + 1) / (time.perf_counter() - start)
 
 
+def _tracking_setup(refs: int, steps: int):
+    """``refs`` walking-policy references and a Go2-sized KoopmanModel (n = 384, ResNet
+    256 x 3, random lift, (A, B) fit by least squares on the references): the MPC's cost
+    per step is that of a trained model of this size."""
+    from tkoop.data.collect import add_reference_noise
+    from tkoop.data.parallel import collect_sharded
+    from tkoop.models import KoopmanModel
+    from tkoop.models.least_squares import refit_linear_operators
+    from tkoop.rl.ppo import load_walking_policy
+
+    policy = pathlib.Path(__file__).resolve().parents[1] / "checkpoints/ppo/flat-go2/policy.pt"
+    actor, blob = load_walking_policy(str(policy))
+    length = 20 + steps + 17
+    rows = collect_sharded(blob["config"]["env"], actor, refs, length, seed=1,
+                           robots_per_shard=refs + refs // 4, workers=1, backend="direct",
+                           exploration="deterministic", progress=False)
+    rows.set("state_noisy", add_reference_noise(rows["state"], 0.05, seed=7))
+    x, u = rows["state"], rows["action"]
+    torch.manual_seed(0)
+    model = KoopmanModel(35, 12, 384, hidden=256, blocks=3, state_mean=x.reshape(-1, 35).mean(0),
+                         state_std=x.reshape(-1, 35).std(0).clamp_min(1e-3))
+    model = refit_linear_operators(model, x[:, :-1].reshape(-1, 35), u[:, :-1].reshape(-1, 12),
+                                   x[:, 1:].reshape(-1, 35)).eval()
+    return rows, model
+
+
+def _track_rate(rows, model, steps: int, workers: int) -> float:
+    """Robot control steps per second of an MPC tracking ``rows`` (push 1 m/s): one batch in
+    this process, or shards of half the references on ``workers`` spawned processes at one
+    thread each (``tkoop.sharded_tracking``, pool start-up included)."""
+    from tkoop.sharded_tracking import ControllerSpec, ShardConfig, track_sharded
+    from tkoop.tracking import TrackingConfig, make_tracking_env, track
+
+    cfg = TrackingConfig(steps=steps, push_velocity=1.0)
+    spec = ControllerSpec(method="incremental", model=model, horizon=16, Q=1.0, R=1e-3)
+    n = rows.batch_size[0]
+    start = time.perf_counter()
+    if workers == 1:
+        env = make_tracking_env("go2", n, steps=steps)
+        track(env, spec.build(env, 0), rows, cfg, eps_fail=0.16, progress=False)
+        env.close()
+    else:
+        track_sharded("go2", "flat", 0, spec, rows, cfg, 0.16,
+                      ShardConfig(references_per_shard=-(-n // workers), workers=workers,
+                                  backend="process"), progress=False)
+    return n * steps / (time.perf_counter() - start)
+
+
 def _worker(rank: int, world: int, kind: str, args: dict, init: str, out: str) -> None:
     torch.set_num_threads(1)
     if kind == "train":
@@ -113,6 +161,8 @@ def main() -> None:
     parser.add_argument("--shards", type=int, default=4, help="collection shards")
     parser.add_argument("--shard-robots", type=int, default=256)
     parser.add_argument("--length", type=int, default=100, help="collected trajectory steps")
+    parser.add_argument("--track-refs", type=int, default=256, help="tracked references")
+    parser.add_argument("--track-steps", type=int, default=50)
     args = vars(parser.parse_args())
     os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
     from koopman_train import synthetic_dataset  # the same synthetic trajectories
@@ -129,6 +179,11 @@ def main() -> None:
         collect_one = _collect_rate(args["shards"], args["shard_robots"], args["length"], 1)
         torch.set_num_threads(1)  # the main process only gathers; each worker steps one core
         collect_two = _collect_rate(args["shards"], args["shard_robots"], args["length"], 2)
+        torch.set_num_threads(2)
+        rows, model = _tracking_setup(args["track_refs"], args["track_steps"])
+        track_one = _track_rate(rows, model, args["track_steps"], 1)
+        torch.set_num_threads(1)
+        track_two = _track_rate(rows, model, args["track_steps"], 2)
     result = {"benchmark": "scaling", "cores": os.cpu_count(),
               "train_windows_per_s": {"1 process x 2 threads": round(train_one, 1),
                                       "2 processes x 1 thread": round(train_two, 1)},
@@ -139,6 +194,9 @@ def main() -> None:
               "collect_robot_steps_per_s": {"1 process x 2 threads": round(collect_one, 1),
                                             "2 worker processes": round(collect_two, 1)},
               "collect_ratio": round(collect_two / collect_one, 3),
+              "track_robot_steps_per_s": {"1 process x 2 threads": round(track_one, 1),
+                                          "2 worker processes": round(track_two, 1)},
+              "track_ratio": round(track_two / track_one, 3),
               "args": {k: v for k, v in args.items() if k != "data"}}
     print(json.dumps(result))
 
