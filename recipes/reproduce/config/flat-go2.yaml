@@ -1,12 +1,14 @@
 # Flat-Unitree-Go2, CPU scale: the whole suite (five methods, two ablations, the replay and
-# ppo rows, plain protocol and push sweep): about 100-110 min a seed on 2 cores alone, 3.7 h
-# of stage time for seed 1 beside other jobs (the issue's 90 minutes are not met;
-# results/flat-go2/cpu/README.md gives the measured stage times).
+# ppo rows, plain protocol and push sweep). Wall time: at J = 50/40/30 Algorithm 1's chain
+# alone took 75-80 min a seed at one thread beside another job (its three models with their
+# tracking), so the whole suite is estimated at 3-4 h a seed on 2 cores (the issue's 90
+# minutes are not met; at the former 24/19/14 it was 100-110 min alone,
+# results/flat-go2/cpu/README.md).
 # Paper numbers kept: n(0) = 384, delta_n = 100, H = 16, gamma 0.99, alpha 0.1, lr 1e-3,
 # Adam + cosine, ResNet 256 x 3, 5 DKRL clusters, eps_fail 0.16, 200 tracking steps.
 # Shrunk counts (paper in brackets): D(0) 4096 x 100 steps [6e4 trajectories],
-# R 1024 references, 512 held out [3000], J(j) = 24/19/14 epochs [paper 100; the authors' Go2 code 50/40/30],
-# at most 2 increments [until TrackConverge].
+# R 1024 references, 512 held out [3000], J(j) = 50/40/30 epochs [paper 100; the authors'
+# Go2 code 50/40/30], at most 2 increments [until TrackConverge].
 suite: flat-go2
 scale: cpu
 seed: 0
@@ -55,9 +57,12 @@ model:
   dkrl_clusters: 5
   loss_variant: paper        # paper (Eq. 6) | released (the authors' train.py)
 train:
-  epochs: [24, 19, 14]       # J(j) per iteration, the last repeating; halved on collapse.
-                             # The authors' Go2 schedule 50/40/30/30 scaled by 0.48 (their
-                             # J(j) falls as D(j) grows: about equal gradient steps per T(j))
+  epochs: [50, 40, 30]       # J(j) per iteration, the last repeating; halved on collapse.
+                             # The authors' Go2 schedule 50/40/30/30 (their J(j) falls as D(j)
+                             # grows). Was 24/19/14 (x 0.48) until the pre-registered rerun
+                             # (docs/diagnosis/flat-go2.md): Ours 188.8 -> 199.0 mean T_sur
+                             # over seeds 0-2, E_pre(1) 0.21 -> 0.18 in each, the change the
+                             # rule fixed before the run asked for
   replay_weighting: window   # window: every transition of D(j) equally likely (the authors'
                              # loader, D_incre stored as windows); trajectory: TorchRL's
                              # SliceSampler (a D_incre run of 200 steps weighs as one of 100)
