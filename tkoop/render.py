@@ -148,20 +148,15 @@ def load_clips(path: str | os.PathLike) -> list[TrackingClip]:
     return clips
 
 
-def _headless() -> bool:
-    return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
 def _egl_when_headless() -> None:
-    """Points MuJoCo's offscreen renderer at EGL on a Linux machine without a display when
-    the user chose no backend. ``tkoop/__init__`` sets ``MUJOCO_GL=egl`` for this, but MuJoCo
-    reads it once, on its first import, and a script that imports TorchRL (which imports
-    MuJoCo) before tkoop would otherwise get GLFW, which needs a display."""
+    """Points MuJoCo's offscreen renderer at EGL when ``MUJOCO_GL=egl`` was set after MuJoCo
+    had read it (empty, at its first import). ``tkoop/__init__`` sets it on a machine without
+    a display, but a script that imports TorchRL (which imports MuJoCo) before tkoop would
+    otherwise get GLFW, which needs a display."""
     from mujoco.rendering.classic import gl_context
 
     chosen = os.environ.get("MUJOCO_GL", "").lower().strip()
-    if gl_context._MUJOCO_GL == "" and chosen in ("", "egl") and _headless() \
-            and gl_context._SYSTEM == "Linux":
+    if gl_context._MUJOCO_GL == "" and chosen == "egl" and gl_context._SYSTEM == "Linux":
         try:
             from mujoco.egl import GLContext
         except (ImportError, OSError, AttributeError):  # no libEGL: keep MuJoCo's choice

@@ -1,6 +1,6 @@
 # Flat-Unitree-Go2, CPU scale: the whole suite (five methods, two ablations, the replay and
 # ppo rows, plain protocol and push sweep). Wall time: at J = 50/40/30 Algorithm 1's chain
-# alone took 75-80 min a seed at one thread beside another job (its three models with their
+# alone took 75-86 min a seed at one thread beside another job (its three models with their
 # tracking), so the whole suite is estimated at 3-4 h a seed on 2 cores (the issue's 90
 # minutes are not met; at the former 24/19/14 it was 100-110 min alone,
 # results/flat-go2/cpu/README.md).
