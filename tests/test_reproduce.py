@@ -372,3 +372,38 @@ def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, da
     assert run.returncode == 0, run.stderr[-3000:]
     run = _run(tmp_path / "one-batch", data_dir, *rows, *shards)
     assert run.returncode != 0 and "tracking_shards.references_per_shard" in run.stderr
+
+
+def test_a_later_sitting_adds_rows_without_the_earlier_models(tmp_path, data_dir) -> None:
+    """A row added with a fresh runs dir (another sitting, another machine) joins the rows
+    already in out_dir; their numbers and iteration lines stay; other settings, or rows
+    whose settings were never recorded, are refused before any work."""
+    out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
+    first = _run(out, data_dir, "rows=[dkuc]", *common, f"runs_dir={tmp_path}/sitting1")
+    assert first.returncode == 0, first.stderr[-3000:]
+    a = json.loads((out / "metrics.json").read_text())
+    second = _run(out, data_dir, "rows=[dkac]", *common, f"runs_dir={tmp_path}/sitting2")
+    assert second.returncode == 0, second.stderr[-3000:]
+    b = json.loads((out / "metrics.json").read_text())
+    assert list(b["rows"]) == ["dkac", "dkuc"]  # the tables' order, not the sittings'
+    assert b["rows"]["dkuc"] == a["rows"]["dkuc"] and b["chains"]["dkuc"] == a["chains"]["dkuc"]
+    assert [c["rows"] for c in b["calls"]] == [["dkuc"], ["dkac"]]
+    assert b["settings"] == a["settings"] and b["settings"]["model"]["hidden"] == 32
+    table = (out / "table.md").read_text()
+    assert "| DKUC | held-out, plain |" in table and "| DKAC | held-out, plain |" in table
+    with open(out / "iterations.csv") as handle:
+        assert [line.split(",")[0] for line in handle.read().splitlines()[1:]] == ["dkac",
+                                                                                 "dkuc"]
+    examples = json.loads((out / "tracking_example.json").read_text())
+    assert set(examples["rows"]) == {"dkuc", "dkac"}
+    assert len(examples["reference"]) == len(examples["rows"]["dkuc"]) == 60
+    refused = _run(out, data_dir, "rows=[nndm]", *common, "model.gamma=0.9",
+                   f"runs_dir={tmp_path}/sitting3")
+    assert refused.returncode != 0 and "model.gamma differ" in refused.stderr
+    assert not (tmp_path / "sitting3").exists()
+    legacy = {k: v for k, v in b.items() if k != "settings"}
+    (out / "metrics.json").write_text(json.dumps(legacy))
+    refused = _run(out, data_dir, "rows=[nndm]", *common, f"runs_dir={tmp_path}/sitting4")
+    assert refused.returncode != 0
+    assert "before their settings were recorded" in refused.stderr
+    assert json.loads((out / "metrics.json").read_text()) == legacy  # nothing overwritten

@@ -38,7 +38,7 @@ import time
 
 import hydra
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from reproduce_chains import (
     chain_learner,
     chains_needed,
@@ -48,9 +48,9 @@ from reproduce_chains import (
 from reproduce_outputs import write_outputs
 from reproduce_ranks import assign_chains, start_ranks, stop_ranks, wait_for_ranks, wait_until
 from reproduce_rows import CHAINS
+from reproduce_settings import check_settings, earlier_rows
 from reproduce_tracking import record_clip, run_tracking
 
-from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalLearner
 from tkoop.render import check_rendering
@@ -65,58 +65,6 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
                     f"--config-name={cfg.datasets.config_name}", f"out_dir={data}",
                     f"policy={hydra.utils.to_absolute_path(cfg.policy)}",
                     f"hydra.run.dir={data}/hydra", *cfg.datasets.overrides], check=True)
-
-
-# config keys that do not change any result: a resumed run may differ in these only
-FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "runs_dir",
-             "hydra",
-             "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
-# where the shards run never changes a number (tkoop.sharded_tracking); their size does
-FREE_SHARD_KEYS = ("workers", "backend", "ray_init_config")
-
-
-def settings_changed(saved: dict, current: dict, prefix: str = "") -> list[str]:
-    """Dotted keys whose values differ. A key the saved settings lack is an option added
-    after the run was made, whose default is the old behaviour (new options are added
-    that way), so it does not count; a saved key that is gone does.
-
-    >>> settings_changed({"train": {"lr": 1e-3}}, {"train": {"lr": 1e-3, "device": "cpu"}})
-    []
-    >>> settings_changed({"train": {"lr": 1e-3}, "seed": 0}, {"train": {"lr": 2e-3}})
-    ['seed', 'train.lr']
-    """
-    changed = []
-    for key in sorted(saved):
-        if key not in current:
-            changed.append(prefix + key)
-        elif isinstance(saved[key], dict) and isinstance(current[key], dict):
-            changed += settings_changed(saved[key], current[key], f"{prefix}{key}.")
-        elif saved[key] != current[key]:
-            changed.append(prefix + key)
-    return changed
-
-
-def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
-    """Refuses to resume ``runs`` with settings that would change its results (a new model
-    size or epoch count would otherwise silently reuse the old checkpoints); adding rows
-    is allowed."""
-    settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
-                if k not in FREE_KEYS}
-    shards = settings.pop("tracking_shards", None) or {}
-    shards = {k: v for k, v in shards.items() if k not in FREE_SHARD_KEYS}
-    if shards.get("references_per_shard") is not None:  # null: one batch, as runs before
-        settings["tracking_shards"] = shards
-    path = runs / "settings.json"
-    if path.is_file():
-        saved = json.loads(path.read_text())
-        changed = settings_changed(saved, settings)
-        if "tracking_shards" in settings and "tracking_shards" not in saved:
-            changed.append("tracking_shards.references_per_shard")
-        if changed:
-            raise TkoopConfigError(
-                f"{runs} was made with other settings ({', '.join(changed)} differ); choose "
-                f"another out_dir, or delete {runs} to start over")
-    write_json_atomic(path, settings)
 
 
 def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
@@ -178,6 +126,7 @@ def reproduce(cfg: DictConfig, world: int = 1) -> None:
     root = pathlib.Path(__file__).resolve().parents[2]
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = runs_of(cfg)
+    earlier = earlier_rows(out, runs, cfg)  # rows of an earlier sitting, kept in the tables
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
     if cfg.get("clip") and cfg.clip.enabled:  # before the work, not after it
@@ -209,7 +158,7 @@ def reproduce(cfg: DictConfig, world: int = 1) -> None:
         seconds["clip"] = time.perf_counter() - start
         print(f"clip: {clip['video']} ({seconds['clip']:.0f} s, of which "
               f"{clip['render_seconds']:.0f} s rendering)")
-    write_outputs(cfg, out, suite, learners, results, seconds)
+    write_outputs(cfg, out, suite, learners, results, seconds, earlier)
     for stage, s in seconds.items():
         print(f"stage {stage}: {s:.0f} s (this call)")
     print(f"results: {out}/table.md, table.csv, kstep.png, tracking.png, metrics.json")

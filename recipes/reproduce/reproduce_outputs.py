@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import csv
+import json
 import pathlib
 
+import torch
 from omegaconf import DictConfig
-from reproduce_rows import LABELS
+from reproduce_rows import CHAINS, LABELS, ROWS
+from reproduce_settings import result_settings
 
 from tkoop.data.dataset import write_json_atomic
 from tkoop.reporting import (
@@ -19,26 +22,14 @@ from tkoop.suite import HeldOutEvaluation
 
 
 def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, results: dict,
-                  stage_seconds: dict) -> None:
+                  stage_seconds: dict, earlier: dict | None = None) -> None:
+    """Every table and figure of ``out`` from this call's ``results`` and the rows of an
+    earlier sitting (``earlier``: its ``metrics.json``, checked by
+    :func:`reproduce_settings.earlier_rows`) that this call did not recompute."""
+    earlier = earlier or {}
     title = f"{cfg.suite} ({cfg.scale} scale, seed {cfg.seed}, {suite.eval_refs.shape[0]} " \
             f"held-out refs, eps_fail {suite.eps_fail})"
-    table = {row: {f"held-out, push {p}" if float(p) else "held-out, plain": m
-                   for p, m in r["eval"].items()} for row, r in results.items()}
-    for row, r in results.items():
-        if "increment" in r:
-            table[row]["increment refs, plain"] = r["increment"]
-    write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
-    epre = {row: r["E_pre"] for row, r in results.items() if r["chain"]}
-    write_kstep_table(epre, list(cfg.ks), out / "kstep",
-                      f"k-step prediction error on held-out D(0), {title}", LABELS)
-    plot_kstep(epre, list(cfg.ks), out / "kstep.png", f"E_pre(k), {title}", LABELS)
-    plot_joint_tracking({row: r["example"] for row, r in results.items()},
-                        out / "tracking.png", title, labels=LABELS)
-    write_iterations(cfg, out, learners, title)
-    metrics = {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
-               "robot": suite.robot, "terrain": suite.terrain, "eps_fail": suite.eps_fail, "eval_references": int(suite.eval_refs.shape[0]),
-               "increment_windows": int(suite.increment_refs.shape[0]),
-               "stage_seconds": stage_seconds, "rows": {}, "chains": {}}
+    rows = {}
     for row, r in results.items():
         entry = {"label": LABELS[row], "tracking": r["eval"],
                  "increment_tracking": r.get("increment"),
@@ -47,25 +38,91 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
             record = learners[r["chain"]].records[r["iteration"]]
             entry.update(chain=r["chain"], selected_iteration=r["iteration"],
                          latent_dim=record.latent_dim, E_pre=r["E_pre"])
-        metrics["rows"][row] = entry
-    for name, learner in learners.items():
-        evaluations = [HeldOutEvaluation.of(x) for x in learner.records]
-        metrics["chains"][name] = {
-            "latent_dims": [x.latent_dim for x in learner.records],
+        rows[row] = entry
+    report_recomputed(earlier.get("rows", {}), rows)
+    rows = in_table_order({**earlier.get("rows", {}), **rows})
+    chains = {name: chain_summary(learner) for name, learner in learners.items()}
+    chains = {**earlier.get("chains", {}), **chains}
+
+    table = {row: {f"held-out, push {p}" if float(p) else "held-out, plain": m
+                   for p, m in r["tracking"].items()} for row, r in rows.items()}
+    for row, r in rows.items():
+        if r.get("increment_tracking"):
+            table[row]["increment refs, plain"] = r["increment_tracking"]
+    write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
+    epre = {row: r["E_pre"] for row, r in rows.items() if r.get("E_pre")}
+    write_kstep_table(epre, list(cfg.ks), out / "kstep",
+                      f"k-step prediction error on held-out D(0), {title}", LABELS)
+    plot_kstep(epre, list(cfg.ks), out / "kstep.png", f"E_pre(k), {title}", LABELS)
+    examples = write_examples(out / "tracking_example.json", results, keep=rows)
+    plot_joint_tracking(in_table_order(examples), out / "tracking.png", title, labels=LABELS)
+    write_iterations(cfg, out, learners, title, keep=bool(earlier))
+    calls = earlier.get("calls", []) + [{"rows": list(results), "stage_seconds": stage_seconds}]
+    metrics = {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
+               "robot": suite.robot, "terrain": suite.terrain, "eps_fail": suite.eps_fail,
+               "eval_references": int(suite.eval_refs.shape[0]),
+               "increment_windows": int(suite.increment_refs.shape[0]),
+               "stage_seconds": stage_seconds, "calls": calls,
+               "settings": result_settings(cfg), "rows": rows, "chains": chains}
+    write_json_atomic(out / "metrics.json", metrics)
+
+
+def in_table_order(rows: dict) -> dict:
+    """``rows`` in the order of :data:`ROWS` (Algorithm 1, its ablations, the baselines,
+    the reference rows), whichever sitting made them."""
+    order = list(ROWS)
+    return {row: rows[row] for row in sorted(rows, key=order.index)}
+
+
+def report_recomputed(earlier: dict, rows: dict) -> None:
+    """Prints the rows this call recomputed whose plain T_sur differs from the earlier
+    sitting's (same settings, so a difference is non-determinism, e.g. another machine)."""
+    for row in sorted(set(earlier) & set(rows)):
+        before, now = earlier[row]["tracking"].get("0.0"), rows[row]["tracking"].get("0.0")
+        if before and now and before["T_sur"] != now["T_sur"]:
+            print(f"warning: row {row} recomputed with the same settings gives held-out "
+                  f"T_sur {now['T_sur']:.2f}, the earlier sitting {before['T_sur']:.2f}; the "
+                  f"tables now hold this call's")
+
+
+def chain_summary(learner) -> dict:
+    evaluations = [HeldOutEvaluation.of(x) for x in learner.records]
+    return {"latent_dims": [x.latent_dim for x in learner.records],
             "dataset_steps": [x.dataset_steps for x in learner.records],
             "increment_T_sur": [x.increment_T_sur for x in learner.records],
             "eval_T_sur": [e.T_sur for e in evaluations],
             "eval_T_sur_ci": [e.tracking.get("T_sur_ci") for e in evaluations],
             "train_seconds": sum(x.seconds for x in learner.records)}
-    write_json_atomic(out / "metrics.json", metrics)
 
 
-def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: str) -> None:
-    """Every chain's every iteration (Table 2 read at equal iteration counts)."""
+def write_examples(path: pathlib.Path, results: dict, keep: dict) -> dict:
+    """``tracking.png``'s data: each row's joint positions [T, J] on the first held-out
+    reference and the reference's, kept across sittings in ``path`` (4 decimals, rad) for
+    the rows in ``keep``."""
+    saved = json.loads(path.read_text()) if path.is_file() else {"rows": {}}
+    saved["rows"] = {row: m for row, m in saved["rows"].items() if row in keep}
+    for row, r in results.items():
+        measured, reference = r["example"]
+        saved["rows"][row] = [[round(float(v), 4) for v in step] for step in measured]
+        saved["reference"] = [[round(float(v), 4) for v in step] for step in reference]
+    write_json_atomic(path, saved)
+    reference = torch.tensor(saved["reference"])
+    return {row: (torch.tensor(m), reference) for row, m in saved["rows"].items()}
+
+
+def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: str,
+                     keep: bool = False) -> None:
+    """Every chain's every iteration (Table 2 read at equal iteration counts); ``keep``:
+    with the lines of the chains an earlier sitting wrote that this call did not run."""
     header = ["chain", "iteration", "latent_dim", "dataset_steps", "epochs", "final_loss",
               "increment_T_sur", "increment_T_sur_ci", "eval_T_sur", "eval_T_sur_ci",
               "eval_E_JrPE", "eval_E_JrAE", *[f"E_pre({k})" for k in cfg.ks], "seconds"]
     lines = []
+    if keep and (out / "iterations.csv").is_file():
+        with open(out / "iterations.csv", newline="") as handle:
+            earlier = list(csv.reader(handle))
+        if earlier and earlier[0] == header:
+            lines = [line for line in earlier[1:] if line[0] not in learners]
     for name, learner in learners.items():
         for r in learner.records:
             evaluation = HeldOutEvaluation.of(r)
@@ -79,6 +136,8 @@ def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: 
                           f"{ev['E_JrAE']:.1f}",
                           *[f"{evaluation.E_pre[str(k)]:.4f}" for k in cfg.ks],
                           round(r.seconds, 1)])
+    order = list(CHAINS)
+    lines.sort(key=lambda line: (order.index(line[0]), int(line[1])))
     with open(out / "iterations.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *lines])
     md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",

@@ -1,0 +1,104 @@
+"""What a reproduction's numbers depend on: the settings recorded next to its models
+(``runs/settings.json``) and its tables (``metrics.json``), so that a run is resumed, or
+its rows added to, only with the settings that made it."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+from omegaconf import DictConfig, OmegaConf
+
+from tkoop.data.dataset import write_json_atomic
+from tkoop.errors import TkoopConfigError
+
+# config keys that do not change any result: a resumed run may differ in these only
+FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "runs_dir",
+             "hydra",
+             "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
+# where the shards run never changes a number (tkoop.sharded_tracking); their size does
+FREE_SHARD_KEYS = ("workers", "backend", "ray_init_config")
+
+
+def settings_changed(saved: dict, current: dict, prefix: str = "") -> list[str]:
+    """Dotted keys whose values differ. A key the saved settings lack is an option added
+    after the run was made, whose default is the old behaviour (new options are added
+    that way), so it does not count; a saved key that is gone does.
+
+    >>> settings_changed({"train": {"lr": 1e-3}}, {"train": {"lr": 1e-3, "device": "cpu"}})
+    []
+    >>> settings_changed({"train": {"lr": 1e-3}, "seed": 0}, {"train": {"lr": 2e-3}})
+    ['seed', 'train.lr']
+    """
+    changed = []
+    for key in sorted(saved):
+        if key not in current:
+            changed.append(prefix + key)
+        elif isinstance(saved[key], dict) and isinstance(current[key], dict):
+            changed += settings_changed(saved[key], current[key], f"{prefix}{key}.")
+        elif saved[key] != current[key]:
+            changed.append(prefix + key)
+    return changed
+
+
+def result_settings(cfg: DictConfig) -> dict:
+    """The config without the keys that change no number (:data:`FREE_KEYS`)."""
+    settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
+                if k not in FREE_KEYS}
+    shards = settings.pop("tracking_shards", None) or {}
+    shards = {k: v for k, v in shards.items() if k not in FREE_SHARD_KEYS}
+    if shards.get("references_per_shard") is not None:  # null: one batch, as runs before
+        settings["tracking_shards"] = shards
+    return settings
+
+
+def differences(saved: dict, settings: dict) -> list[str]:
+    changed = settings_changed(saved, settings)
+    if "tracking_shards" in settings and "tracking_shards" not in saved:
+        changed.append("tracking_shards.references_per_shard")
+    return changed
+
+
+def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
+    """Refuses to resume ``runs`` with settings that would change its results (a new model
+    size or epoch count would otherwise silently reuse the old checkpoints); adding rows
+    is allowed."""
+    settings = result_settings(cfg)
+    path = runs / "settings.json"
+    if path.is_file():
+        changed = differences(json.loads(path.read_text()), settings)
+        if changed:
+            raise TkoopConfigError(
+                f"{runs} was made with other settings ({', '.join(changed)} differ); choose "
+                f"another out_dir, or delete {runs} to start over")
+    write_json_atomic(path, settings)
+
+
+def earlier_rows(out: pathlib.Path, runs: pathlib.Path, cfg: DictConfig) -> dict:
+    """The ``metrics.json`` already in ``out`` (``{}`` if none), whose rows the tables keep
+    beside this call's: a row may be added in a later sitting, on another machine, without
+    the earlier rows' models. Refused, before any work, when it was made with other
+    settings; one written before settings were recorded is merged only when ``runs``
+    made it (whose settings :func:`check_settings` checks next)."""
+    path = out / "metrics.json"
+    if not path.is_file():
+        return {}
+    try:
+        metrics = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise TkoopConfigError(f"{path} is not valid JSON ({error}); restore it from git or "
+                               f"delete it (its rows are then not in the tables)") from error
+    saved = metrics.get("settings")
+    if saved is None:
+        if not (runs / "settings.json").is_file():
+            raise TkoopConfigError(
+                f"{path} holds rows made before their settings were recorded, and its runs "
+                f"are gone: add their settings to it as 'settings' (the config without "
+                f"{', '.join(FREE_KEYS)}), or choose another out_dir")
+        return metrics
+    changed = differences(saved, result_settings(cfg))
+    if changed:
+        raise TkoopConfigError(
+            f"{path} has rows made with other settings ({', '.join(changed)} differ); choose "
+            f"another out_dir, or delete it to start the tables over")
+    return metrics
