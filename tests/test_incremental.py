@@ -187,6 +187,24 @@ def test_bootstrap_shares_iterations(tmp_path, initial) -> None:
     assert records[3].dataset_steps == records[2].dataset_steps + 23
 
 
+def test_a_run_stopped_after_t0_continues_to_the_same_chain(tmp_path, initial) -> None:
+    """``run(iterations=1)`` trains and tracks T(0) only; a later ``run()`` of the same
+    directory goes on from there and ends where an uninterrupted run ends."""
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=2)
+    whole = _learner(tmp_path / "a", initial, cfg, Callables([1.0, 2.0, 3.0])).run(
+        progress=False)
+    calls = Callables([1.0, 2.0, 3.0])
+    first = _learner(tmp_path / "b", initial, cfg, calls).run(progress=False, iterations=1)
+    assert len(first) == 1 and calls.calls == {"train": 1, "track": 1}
+    later = Callables([1.0, 2.0, 3.0])
+    later.calls["track"] = 1  # T(0)'s tracking is saved: the next one is T(1)'s
+    rest = _learner(tmp_path / "b", initial, cfg, later).run(progress=False)
+    assert later.calls == {"train": 2, "track": 3}  # T(1) and T(2), not T(0) again
+    assert [r.latent_dim for r in rest] == [4, 7, 10]
+    for got, want in zip(rest, whole):
+        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
+
+
 def test_a_changed_config_is_refused(tmp_path, initial) -> None:
     cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=1)
     _learner(tmp_path / "run", initial, cfg, Callables([1.0, 2.0])).run(progress=False)

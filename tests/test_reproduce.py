@@ -407,3 +407,29 @@ def test_a_later_sitting_adds_rows_without_the_earlier_models(tmp_path, data_dir
     assert refused.returncode != 0
     assert "before their settings were recorded" in refused.stderr
     assert json.loads((out / "metrics.json").read_text()) == legacy  # nothing overwritten
+
+
+def test_an_ablation_in_a_later_sitting_starts_from_the_same_t0(tmp_path, data_dir) -> None:
+    """Without Algorithm 1's runs, an ablation row retrains Algorithm 1's T(0) alone (not
+    its whole chain), which equals the earlier sitting's; the tables keep that sitting's
+    whole chain."""
+    out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
+    first = _run(out, data_dir, "rows=[incremental]", *common, f"runs_dir={tmp_path}/one")
+    assert first.returncode == 0, first.stderr[-3000:]
+    a = json.loads((out / "metrics.json").read_text())
+    second = _run(out, data_dir, "rows=[no_dim_increment]", *common,
+                  f"runs_dir={tmp_path}/two")
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert "incremental T(0), shared by the ablations" in second.stdout
+    b = json.loads((out / "metrics.json").read_text())
+    assert b["chains"]["incremental"] == a["chains"]["incremental"]  # the whole chain
+    assert len(json.loads((tmp_path / "two/incremental/state.json").read_text())[
+        "records"]) == 1  # only T(0) was trained again
+    ours, ablation = a["chains"]["incremental"], b["chains"]["no_dim_increment"]
+    assert ablation["latent_dims"] == [40, 40, 40]
+    assert ablation["eval_T_sur"][0] == ours["eval_T_sur"][0]
+    assert ablation["increment_T_sur"][0] == ours["increment_T_sur"][0]
+    assert list(b["rows"]) == ["incremental", "no_dim_increment"]
+    with open(out / "iterations.csv") as handle:
+        chains = [line.split(",")[0] for line in handle.read().splitlines()[1:]]
+    assert chains == ["incremental"] * 3 + ["no_dim_increment"] * 3

@@ -211,12 +211,15 @@ class IncrementalLearner:
         for record in self.records:
             self._log(record)
 
-    def run(self, progress: bool = True) -> list[IterationRecord]:
-        """Runs (or resumes) Algorithm 1 until TrackConverge or ``max_iterations``."""
+    def run(self, progress: bool = True, iterations: int | None = None
+            ) -> list[IterationRecord]:
+        """Runs (or resumes) Algorithm 1 until TrackConverge or ``max_iterations``, or
+        until ``iterations`` records exist (e.g. 1: T(0) alone, which a later call
+        continues)."""
         increments = self._increments()
         if increments is not None:
             increments.truncate(self.records[-1].increment_steps if self.records else 0)
-        while not self.converged:
+        while not self.converged and (iterations is None or len(self.records) < iterations):
             j = len(self.records)
             start = time.perf_counter()
             n = self.cfg.latent_dim

@@ -141,10 +141,21 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
 
 
 def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path, log: bool = True) -> dict:
-    """Every chain the rows need, trained or resumed (``log`` false: read back only)."""
-    learners = {}
-    for name in chains_needed(cfg):
-        learner = chain_learner(cfg, suite, runs, name, learners, log=log)
+    """Every chain the rows need, trained or resumed (``log`` false: read back only). An
+    ablation whose rows come without Algorithm 1's (a later sitting) still starts from
+    Algorithm 1's T(0), trained alone here (later iterations come with its rows) and kept
+    out of the outputs, which hold its whole chain from the earlier sitting."""
+    learners, shared = {}, {}
+    needed = chains_needed(cfg)
+    if "incremental" not in needed and any(CHAINS[c].iterate for c in needed):
+        source = chain_learner(cfg, suite, runs, "incremental", {}, log=False)
+        start = time.perf_counter()
+        source.run(iterations=1)
+        print(f"stage world models / incremental T(0), shared by the ablations "
+              f"({time.perf_counter() - start:.0f} s this call)")
+        shared["incremental"] = source
+    for name in needed:
+        learner = chain_learner(cfg, suite, runs, name, {**shared, **learners}, log=log)
         start = time.perf_counter()
         learner.run()
         print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
