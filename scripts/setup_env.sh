@@ -11,7 +11,7 @@ fi
 if ! "$ROOT/.venv/bin/python" -c "import tkoop, torchrl, mujoco, cvxpylayers, imageio_ffmpeg" >/dev/null 2>&1; then
   "$ROOT/.venv/bin/pip" install -q --upgrade pip
   "$ROOT/.venv/bin/pip" install -q "torch==2.13.0"
-  "$ROOT/.venv/bin/pip" install -q -e "$ROOT[test]"
+  "$ROOT/.venv/bin/pip" install -q -c "$ROOT/scripts/constraints.txt" -e "$ROOT[test]"
 fi
 SHARED="$ROOT/../shared/robots"
 if [ -z "${MENAGERIE_ROOT:-}" ] && [ -d "$SHARED/menagerie" ]; then

@@ -49,6 +49,8 @@ def _strip(metrics: dict) -> dict:
     if isinstance(metrics, dict):
         return {k: _strip(v) for k, v in metrics.items()
                 if "seconds" not in k}
+    if isinstance(metrics, list):
+        return [_strip(v) for v in metrics]
     return metrics
 
 
@@ -433,3 +435,22 @@ def test_an_ablation_in_a_later_sitting_starts_from_the_same_t0(tmp_path, data_d
     with open(out / "iterations.csv") as handle:
         chains = [line.split(",")[0] for line in handle.read().splitlines()[1:]]
     assert chains == ["incremental"] * 3 + ["no_dim_increment"] * 3
+
+
+def test_two_calls_at_once_into_one_out_dir_keep_both_rows(tmp_path, data_dir) -> None:
+    """Rows of one seed on two cores: each call merges the other's rows when it writes."""
+    out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
+    env = {k: v for k, v in os.environ.items() if k != "TKOOP_KILL_AT"}
+    calls = [subprocess.Popen([sys.executable, str(ROOT / "recipes/reproduce/reproduce.py"),
+                               f"out_dir={out}", f"datasets.out_dir={data_dir}",
+                               f"hydra.run.dir={tmp_path}/hydra-{row}", *TINY, f"rows=[{row}]",
+                               *common, f"runs_dir={tmp_path}/runs-{row}"],
+                              cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for row in ("dkuc", "dkac")]
+    for call in calls:
+        _, err = call.communicate(timeout=900)
+        assert call.returncode == 0, err[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["rows"]) == {"dkuc", "dkac"} and len(metrics["calls"]) == 2
+    assert set(json.loads((out / "tracking_example.json").read_text())["rows"]) == {
+        "dkuc", "dkac"}

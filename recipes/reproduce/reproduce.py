@@ -48,7 +48,7 @@ from reproduce_chains import (
 from reproduce_outputs import write_outputs
 from reproduce_ranks import assign_chains, start_ranks, stop_ranks, wait_for_ranks, wait_until
 from reproduce_rows import CHAINS
-from reproduce_settings import check_settings, earlier_rows
+from reproduce_settings import check_settings, earlier_rows, outputs_lock
 from reproduce_tracking import record_clip, run_tracking
 
 from tkoop.errors import TkoopConfigError
@@ -59,12 +59,13 @@ from tkoop.training import separate_models_per_rank
 
 def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
     data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
-    if all((data / k / "metadata.json").is_file() for k in ("initial", "references")):
-        return
-    subprocess.run([sys.executable, str(root / "recipes/datasets/build.py"),
-                    f"--config-name={cfg.datasets.config_name}", f"out_dir={data}",
-                    f"policy={hydra.utils.to_absolute_path(cfg.policy)}",
-                    f"hydra.run.dir={data}/hydra", *cfg.datasets.overrides], check=True)
+    with outputs_lock(data):  # a call started beside this one waits, then finds them
+        if all((data / k / "metadata.json").is_file() for k in ("initial", "references")):
+            return
+        subprocess.run([sys.executable, str(root / "recipes/datasets/build.py"),
+                        f"--config-name={cfg.datasets.config_name}", f"out_dir={data}",
+                        f"policy={hydra.utils.to_absolute_path(cfg.policy)}",
+                        f"hydra.run.dir={data}/hydra", *cfg.datasets.overrides], check=True)
 
 
 def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
@@ -126,7 +127,7 @@ def reproduce(cfg: DictConfig, world: int = 1) -> None:
     root = pathlib.Path(__file__).resolve().parents[2]
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = runs_of(cfg)
-    earlier = earlier_rows(out, runs, cfg)  # rows of an earlier sitting, kept in the tables
+    earlier_rows(out, runs, cfg)  # rows of an earlier sitting: refused now, not at the end
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
     if cfg.get("clip") and cfg.clip.enabled:  # before the work, not after it
@@ -158,7 +159,9 @@ def reproduce(cfg: DictConfig, world: int = 1) -> None:
         seconds["clip"] = time.perf_counter() - start
         print(f"clip: {clip['video']} ({seconds['clip']:.0f} s, of which "
               f"{clip['render_seconds']:.0f} s rendering)")
-    write_outputs(cfg, out, suite, learners, results, seconds, earlier)
+    with outputs_lock(out):  # another call may be writing rows of the same seed
+        write_outputs(cfg, out, suite, learners, results, seconds,
+                      earlier_rows(out, runs, cfg))
     for stage, s in seconds.items():
         print(f"stage {stage}: {s:.0f} s (this call)")
     print(f"results: {out}/table.md, table.csv, kstep.png, tracking.png, metrics.json")

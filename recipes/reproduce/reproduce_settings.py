@@ -4,8 +4,11 @@ its rows added to, only with the settings that made it."""
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import pathlib
+from collections.abc import Iterator
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -102,3 +105,17 @@ def earlier_rows(out: pathlib.Path, runs: pathlib.Path, cfg: DictConfig) -> dict
             f"{path} has rows made with other settings ({', '.join(changed)} differ); choose "
             f"another out_dir, or delete it to start the tables over")
     return metrics
+
+
+@contextlib.contextmanager
+def outputs_lock(out: pathlib.Path) -> Iterator[None]:
+    """Holds ``out/.outputs.lock`` (``flock``): calls adding rows to one ``out_dir`` at once
+    (two cores, one seed) read and write its tables one after the other, each merging the
+    rows the other wrote; calls sharing a datasets folder build it once."""
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / ".outputs.lock", "w") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
