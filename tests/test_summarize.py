@@ -94,3 +94,15 @@ def test_compare_two_runs_row_by_row(tmp_path) -> None:
     (tmp_path / "b" / "seed1" / "metrics.json").write_text(json.dumps(other))
     with pytest.raises(SystemExit, match="not evaluated alike"):
         compare_main([str(tmp_path / "a"), str(tmp_path / "b")])
+
+
+def test_a_row_of_one_seed_only_is_summarised(tmp_path) -> None:
+    """Rows added seed by seed (a later sitting): a row only seed 1 has still gets its line,
+    its cell blank for seed 0 and its mean over the one seed that has it."""
+    _write(tmp_path, "flat-go2", 0, {"incremental": 190.0})
+    _write(tmp_path, "flat-go2", 1, {"incremental": 194.0, "dkrl": 170.0})
+    text = summarize(tmp_path / "flat-go2" / "cpu")
+    line = next(row for row in text.splitlines() if row.startswith("| dkrl"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[2:5] == ["", "170.0 [168.0, 171.0]", "170.0"]
+    assert cells[-3] == "162.4"  # Table 8's DKRL beside it

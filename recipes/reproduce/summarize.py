@@ -70,7 +70,8 @@ def summarize(folder: pathlib.Path) -> str:
     first = runs[seeds[0]]
     suite = first["suite"]
     paper = PAPER.get(suite, {})
-    rows = list(first["rows"])
+    rows = list(dict.fromkeys(r for s in seeds for r in runs[s]["rows"]))  # any seed's
+    labels = {r: m["label"] for s in seeds for r, m in runs[s]["rows"].items()}
     md = [f"# {suite}, {first['scale']} scale: {len(seeds)} seed(s) ({', '.join(map(str, seeds))})",
           "", f"{first['eval_references']} held-out references per seed, 200 steps, eps_fail "
           f"{first['eps_fail']}. Per seed: T_sur [95 % bootstrap interval over references]; "
@@ -80,7 +81,7 @@ def summarize(folder: pathlib.Path) -> str:
               "paper E_JrAE"]
     lines = []
     for row in rows:
-        label = first["rows"][row]["label"]
+        label = labels[row]
         for protocol, name in PROTOCOLS.items():
             per_seed = [runs[s]["rows"].get(row, {}).get("tracking", {}).get(protocol)
                         for s in seeds]
@@ -103,8 +104,9 @@ def summarize(folder: pathlib.Path) -> str:
            "T_sur of each chain's T(j), per seed; the paper's Table 2 (average of Flat-Go2 and "
            "Flat-G1): full 187.8, w/o Dim.I. 101.1, w/o Data.I. 52.5.", ""]
     chains = [c for c in ("incremental", "no_dim_increment", "no_data_increment")
-              if c in first.get("chains", {})]
-    depth = max((len(first["chains"][c]["eval_T_sur"]) for c in chains), default=0)
+              if any(c in runs[s].get("chains", {}) for s in seeds)]
+    depth = max((len(runs[s]["chains"][c]["eval_T_sur"]) for c in chains for s in seeds
+                 if c in runs[s].get("chains", {})), default=0)
     md += ["| chain | " + " | ".join(f"T({j})" for j in range(depth)) + " |",
            "|---|" + "---|" * depth]
     for chain in chains:
