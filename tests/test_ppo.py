@@ -6,6 +6,7 @@ import csv
 import math
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -61,6 +62,8 @@ def test_tiny_run_improves_the_return(tmp_path: pathlib.Path) -> None:
 
 
 def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Path) -> None:
+    """Resumed in its own dir, or from its last.pt alone in a fresh dir (the next sitting's
+    checkout, ``checkpoint.resume_from``): both end like the uninterrupted run."""
     straight, killed = tmp_path / "straight", tmp_path / "killed"
     args = ("checkpoint.interval=2",)
     subprocess.run(_command(straight, 16, 6, *args), check=True, capture_output=True)
@@ -74,12 +77,23 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Pa
     os.kill(process.pid, signal.SIGKILL)
     process.wait()
     assert load_checkpoint(killed / "last.pt")["iteration"] < 6  # it really stopped early
+    carried = tmp_path / "committed" / "last.pt"  # what a sitting keeps: last.pt alone
+    carried.parent.mkdir()
+    shutil.copyfile(killed / "last.pt", carried)
     subprocess.run(_command(killed, 16, 6, *args), check=True, capture_output=True)
+    fresh = tmp_path / "fresh-checkout"  # the next sitting: checkpoint.resume_from
+    subprocess.run(_command(fresh, 16, 6, *args, f"checkpoint.resume_from={carried}"),
+                   check=True, capture_output=True)
     a = load_checkpoint(straight / "policy.pt")["actor"]
-    b = load_checkpoint(killed / "policy.pt")["actor"]
-    for key in a.keys():
-        assert torch.equal(a[key], b[key]), key
-    assert _history(straight) == _history(killed)
+    for resumed in (killed, fresh):
+        b = load_checkpoint(resumed / "policy.pt")["actor"]
+        for key in a.keys():
+            assert torch.equal(a[key], b[key]), (resumed.name, key)
+        assert _history(straight) == _history(resumed)
+    missing = subprocess.run(_command(tmp_path / "other", 16, 6, *args,
+                                      f"checkpoint.resume_from={tmp_path}/none.pt"),
+                             capture_output=True, text=True)
+    assert missing.returncode != 0 and "does not exist" in missing.stderr
 
 
 def test_running_norm_matches_the_batch_statistics() -> None:

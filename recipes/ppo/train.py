@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import pathlib
+import shutil
 import time
 
 import hydra
@@ -31,6 +32,7 @@ from torchrl.objectives.value import GAE
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
+from tkoop.errors import TkoopConfigError
 from tkoop.policies import gaussian_kl, make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.ppo import (
@@ -75,6 +77,13 @@ def main(cfg: DictConfig) -> None:
 
     # ---- resume --------------------------------------------------------------------------
     last = run_dir / "last.pt"
+    carried = cfg.checkpoint.get("resume_from")  # a run's last.pt kept elsewhere (committed)
+    if cfg.checkpoint.resume and not last.is_file() and carried:
+        carried = pathlib.Path(hydra.utils.to_absolute_path(carried))
+        if not carried.is_file():
+            raise TkoopConfigError(f"checkpoint.resume_from={carried} does not exist; give "
+                                   f"the last.pt a run saved, or drop the option")
+        shutil.copyfile(carried, last)  # from here on the run saves to its own dir
     if cfg.checkpoint.resume and last.is_file():
         ckpt = load_checkpoint(last)
         load_loss_state(loss_module, ckpt["loss_module"])

@@ -61,6 +61,8 @@ checkpoint:
   dir: runs/ppo/flat-go2
   interval: 10                 # iterations
   resume: true
+  resume_from: null            # a last.pt kept elsewhere, used when dir has none: a run
+                               # carried across sittings (checkpoints/ppo/<suite>/resume/)
 init_from: null                # a policy.pt to fine-tune from (its actor and observation
                                # statistics; critic and optimiser start fresh); last.pt wins
 threads: 2                     # torch intra-op threads and physics threads (cores used)
