@@ -92,7 +92,7 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Pa
         assert _history(straight) == _history(resumed)
     missing = subprocess.run(_command(tmp_path / "other", 16, 6, *args,
                                       f"checkpoint.resume_from={tmp_path}/none.pt"),
-                             capture_output=True, text=True)
+                             check=False, capture_output=True, text=True)
     assert missing.returncode != 0 and "does not exist" in missing.stderr
 
 
