@@ -12,7 +12,7 @@ import pytest
 MODULES = ["tkoop.control.mpc", "tkoop.control.condensed", "tkoop.metrics.tracking",
            "tkoop.models.koopman", "tkoop.incremental", "tkoop.data.sampler",
            "tkoop.envs.kinematics", "tkoop.models.least_squares"]
-RECIPE_MODULES = [("reproduce", "reproduce"), ("reproduce", "reproduce_ranks")]
+RECIPE_MODULES = [("reproduce", "reproduce_settings"), ("reproduce", "reproduce_ranks")]
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
