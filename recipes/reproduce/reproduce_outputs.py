@@ -105,7 +105,7 @@ def write_examples(path: pathlib.Path, results: dict, keep: dict) -> dict:
         measured, reference = r["example"]
         saved["rows"][row] = [[round(float(v), 4) for v in step] for step in measured]
         saved["reference"] = [[round(float(v), 4) for v in step] for step in reference]
-    write_json_atomic(path, saved)
+    write_json_atomic(path, saved, indent=None)
     reference = torch.tensor(saved["reference"])
     return {row: (torch.tensor(m), reference) for row, m in saved["rows"].items()}
 

@@ -83,10 +83,12 @@ def _chunk_sha256(rows: TensorDict) -> str:
     return digest.hexdigest()
 
 
-def write_json_atomic(path: pathlib.Path, payload: dict) -> None:
+def write_json_atomic(path: pathlib.Path, payload: dict, indent: int | None = 1) -> None:
+    """``payload`` as JSON at ``path``, atomically (temporary file, fsync, rename);
+    ``indent`` None: one line (bulk numbers)."""
     fd, tmp = tempfile.mkstemp(prefix=".metadata.", suffix=".tmp", dir=path.parent)
     with os.fdopen(fd, "w") as handle:
-        json.dump(payload, handle, indent=1)
+        json.dump(payload, handle, indent=indent)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(tmp, path)
