@@ -77,7 +77,8 @@ def main() -> None:
     env.close()
     result = {
         "benchmark": "env_throughput", "robot": args.robot, "num_envs": args.num_envs,
-        "substeps": env.cfg.decimation, "threads": threads, "steps": args.steps, "repeats": args.repeats,
+        "substeps": env.cfg.decimation, "threads": threads, "steps": args.steps,
+        "repeats": args.repeats,
         "raw_rollout_steps_per_s": float(np.median(raw)),
         "legged_env_steps_per_s": float(np.median(ours)),
         "ratio": float(np.median(ours) / np.median(raw)),

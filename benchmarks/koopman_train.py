@@ -74,8 +74,9 @@ def main() -> None:
                               generator=torch.Generator().manual_seed(1))
     # the plain side: every window of H + 1 steps cut once, sampled by random index
     x_all, u_all = ds.rows["state"].reshape(400, 101, 35), ds.rows["action"].reshape(400, 101, 12)
-    windows_x = x_all.unfold(1, args.horizon + 1, 1).permute(0, 1, 3, 2).reshape(-1, args.horizon + 1, 35)
-    windows_u = u_all.unfold(1, args.horizon + 1, 1).permute(0, 1, 3, 2).reshape(-1, args.horizon + 1, 12)
+    window = args.horizon + 1
+    windows_x = x_all.unfold(1, window, 1).permute(0, 1, 3, 2).reshape(-1, window, 35)
+    windows_u = u_all.unfold(1, window, 1).permute(0, 1, 3, 2).reshape(-1, window, 12)
     generator = torch.Generator().manual_seed(2)
 
     def ours_chunk() -> float:

@@ -1,15 +1,16 @@
 """Is the trained (A, B) the best linear map for its own lift? E_pre(k) of a Koopman model
 beside the same lift g with (A, B) refit by least squares on its training data.
 
-    python scripts/epre_least_squares.py results/flat-go2/cpu/seed1/runs/incremental/models/T0.pt --seed 1
+    python scripts/epre_least_squares.py \
+        results/flat-go2/cpu/seed1/runs/incremental/models/T0.pt --seed 1
 
 Refits (EDMD on the frozen lift, :mod:`tkoop.models.least_squares`): [A B] = argmin
 sum_t ||g(x_{t+1}) - A g(x_t) - B u_t||^2 over ``--transitions`` transitions of D(0)'s
-training split (``--seed``'s split, as the reproduction draws it), with a ridge ``--ridge``. Then E_pre(k) on
-held-out D(0) trajectories in D(0)'s normalisation (the reproduction's units) for: the
-trained model, the refit, the same fit on the state alone (DMDc: what the lift adds), and
-persistence (x_t = x_0). If the refit predicts much better,
-(A, B) are under-trained for the lift; if not, the lift itself limits the linear model.
+training split (``--seed``'s split, as the reproduction draws it), with a ridge ``--ridge``.
+Then E_pre(k) on held-out D(0) trajectories in D(0)'s normalisation (the reproduction's
+units) for: the trained model, the refit, the same fit on the state alone (DMDc: what the
+lift adds), and persistence (x_t = x_0). If the refit predicts much better, (A, B) are
+under-trained for the lift; if not, the lift itself limits the linear model.
 Prints a markdown table and one JSON line last.
 """
 

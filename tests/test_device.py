@@ -27,7 +27,8 @@ def _inputs() -> dict:
     ones = torch.ones(2)
     cost = LearnedMPCCost(4, 2, S=0.01)  # modules are made where they live, then moved
     loss = MPCImitationLoss(model, cost, 3, ones, -ones, ones)
-    return dict(model=model, nndm=nndm, cost=cost, loss=loss, x=torch.randn(5, 4), ref=torch.randn(5, 3, 4),
+    return dict(model=model, nndm=nndm, cost=cost, loss=loss, x=torch.randn(5, 4),
+                ref=torch.randn(5, 3, 4),
                 low=-0.5 * torch.ones(5, 2), high=0.5 * torch.ones(5, 2), u_min=-ones,
                 u_max=ones, u_min64=-ones.double(), u_max64=ones.double(),
                 demo=0.1 * torch.ones(5, 2), prev=torch.zeros(5, 2))

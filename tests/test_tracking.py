@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import torch
+from _gait import gait_references as _references
 from tensordict import TensorDict
 
-from _gait import gait_references as _references
 from tkoop.data.collect import add_reference_noise
 from tkoop.tracking import TrackingConfig, make_tracking_env, replay_controller, track
 

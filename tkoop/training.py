@@ -158,8 +158,8 @@ def train_world_model(make_model: Callable[[], nn.Module],
             result.collapses = collapses
             return result
         except TrainingCollapsed as exc:
-            message = f"attempt {attempt + 1} collapsed ({exc}); retrying with {epochs // 2 or 1} " \
-                      f"epochs instead of {epochs}"
+            message = (f"attempt {attempt + 1} collapsed ({exc}); retrying with "
+                       f"{epochs // 2 or 1} epochs instead of {epochs}")
             print(f"[{log_prefix or 'train'}] {message}")
             collapses.append(message)
             epochs = max(1, epochs // 2)

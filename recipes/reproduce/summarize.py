@@ -94,7 +94,7 @@ def summarize(folder: pathlib.Path) -> str:
             lines.append([label, name, *cells, _mean_sd([m["T_sur"] for m in present]),
                           f"{statistics.mean(m['E_JrPE'] for m in present):.4f}",
                           _mean_sd([m["E_JrAE"] for m in present]),
-                          *(("%.1f" % ref[2], "%.4f" % ref[0], "%.1f" % ref[1]) if ref
+                          *((f"{ref[2]:.1f}", f"{ref[0]:.4f}", f"{ref[1]:.1f}") if ref
                             else ("", "", ""))])
     md += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     md += ["| " + " | ".join(line) + " |" for line in lines]

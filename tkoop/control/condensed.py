@@ -20,7 +20,8 @@ first-difference matrix and E u_{-1} = (u_{-1}, 0, ..., 0), becomes
     \\mathcal H = 2 (C^\\top \\bar Q C + \\bar R + D^\\top \\bar S D), \\quad
     q = 2 C^\\top \\bar Q (M z_t - X^*) - 2 D^\\top \\bar S E u_{-1}
 
-with :math:`\\bar Q = \\mathrm{blkdiag}(Q, \\dots, Q, F)`, :math:`\\bar R = \\mathrm{blkdiag}(R, \\dots, R)`,
+with :math:`\\bar Q = \\mathrm{blkdiag}(Q, \\dots, Q, F)`,
+:math:`\\bar R = \\mathrm{blkdiag}(R, \\dots, R)`,
 :math:`\\bar S` likewise. Only q changes from one control step to the next; it is affine in
 z_t, X* and u_{-1}.
 Shapes: A (n, n), B (n, m), U = vec(u_0..u_{H-1}) (H m), X* = vec(x*_1..x*_H) (H n').

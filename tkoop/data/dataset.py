@@ -118,7 +118,7 @@ class TrajectoryDataset:
     # ------------------------------------------------------------------ creation
     @classmethod
     def create(cls, path: str | os.PathLike, meta: DatasetMeta, example: TensorDict,
-               capacity: int) -> "TrajectoryDataset":
+               capacity: int) -> TrajectoryDataset:
         """An empty dataset at ``path`` whose rows look like ``example`` (one row, batch [])."""
         path = pathlib.Path(path)
         if (path / "metadata.json").exists():
@@ -141,7 +141,7 @@ class TrajectoryDataset:
 
     @classmethod
     def load(cls, path: str | os.PathLike, *, robot: str | None = None,
-             state_layout: dict | None = None, verify: bool = True) -> "TrajectoryDataset":
+             state_layout: dict | None = None, verify: bool = True) -> TrajectoryDataset:
         """Opens the dataset at ``path``; checks robot, layout, file sizes and chunk hashes."""
         path = pathlib.Path(path)
         meta_file = path / "metadata.json"

@@ -47,7 +47,8 @@ class WorldModelTrackingEnv(ModelBasedEnvBase):
     def __init__(self, model: nn.Module, horizon: int, u_min: torch.Tensor, u_max: torch.Tensor,
                  weights: torch.Tensor | None = None, device: str | torch.device = "cpu") -> None:
         n = model.state_dim
-        weights = torch.ones(n) if weights is None else torch.as_tensor(weights, dtype=torch.float32)
+        weights = torch.ones(n) if weights is None else torch.as_tensor(weights,
+                                                                        dtype=torch.float32)
         transition = TensorDictModule(
             _TrackingTransition(model, weights),
             in_keys=["state", "action", "reference", "ref_step"],

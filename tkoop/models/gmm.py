@@ -19,7 +19,8 @@ from tkoop.errors import TkoopDataError
 class DiagonalGMM(nn.Module):
     def __init__(self, num_components: int, dim: int, min_var: float = 1e-4) -> None:
         super().__init__()
-        self.register_buffer("log_weights", torch.full((num_components,), -math.log(num_components)))
+        self.register_buffer("log_weights",
+                             torch.full((num_components,), -math.log(num_components)))
         self.register_buffer("means", torch.zeros(num_components, dim))
         self.register_buffer("vars", torch.ones(num_components, dim))
         self.register_buffer("fitted", torch.zeros((), dtype=torch.bool))

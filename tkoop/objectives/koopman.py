@@ -100,8 +100,10 @@ class ShiMengKStepLoss(_SliceLoss):
 
     .. math::
 
-        L = \\frac{\\sum_{i=0}^{K-1} \\gamma^i \\mathrm{MSE}(\\hat z_{i+1}, g(x_{i+1}))}{\\sum_i \\gamma^i}
-        + 0.5 \\, \\frac{\\sum_{i=0}^{K-1} \\mathrm{MSE}(g(P \\hat z_{i+1}), \\hat z_{i+1})}{\\sum_i \\gamma^i}
+        L = \\frac{\\sum_{i=0}^{K-1} \\gamma^i \\mathrm{MSE}(\\hat z_{i+1}, g(x_{i+1}))}
+                 {\\sum_i \\gamma^i}
+        + 0.5 \\, \\frac{\\sum_{i=0}^{K-1} \\mathrm{MSE}(g(P \\hat z_{i+1}), \\hat z_{i+1})}
+                        {\\sum_i \\gamma^i}
 
     MSE is the mean over batch and latent dims. ``normalize_main=False`` keeps the DKAC
     script's quirk of not dividing the first term by sum gamma^i. ``gamma``: Table 5 of

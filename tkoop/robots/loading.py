@@ -35,7 +35,8 @@ from tkoop.robots.spec import FileSource, MenagerieSource, RobotSpec, UrdfSource
 from tkoop.robots.terrain import RoughTerrainConfig, add_ground
 
 PHYSICS_DT = 0.005  # [s], 200 Hz
-URDF_COMPILER = '<mujoco><compiler discardvisual="true" fusestatic="false" inertiafromgeom="false"/></mujoco>'
+URDF_COMPILER = ('<mujoco><compiler discardvisual="true" fusestatic="false" '
+                 'inertiafromgeom="false"/></mujoco>')
 
 
 @dataclass
