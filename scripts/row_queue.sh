@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Adds the rows still missing from a CPU-scale reproduction, one call per queue item, in the
+# fixed order of QUEUE_FILE (written before any of its results were read), across sittings.
+#
+#     bash scripts/row_queue.sh [QUEUE_FILE]     # default: scripts/queues/flat-go2-cpu.txt
+#
+# Each line of the queue file: `<seed> <out_dir> <row>[,<row>...]`. An item is done when
+# every one of its rows is in `<out_dir>/metrics.json`; a running item holds a lock
+# (`runs/queue/<seed>-<rows>.lock`), so a second copy of this script on the other core takes
+# the next free item and the two never run the same call. A call stopped midway resumes from
+# its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later sitting").
+# One thread per call (two copies fill two cores); logs in `runs/queue/<seed>-<rows>.log`.
+set -uo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
+[ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
+source scripts/setup_env.sh
+export OMP_WAIT_POLICY=PASSIVE
+mkdir -p runs/queue
+
+missing() {  # prints the rows of "$2" (comma-separated) not yet in "$1"/metrics.json
+  python - "$1" "$2" <<'EOF'
+import json, pathlib, sys
+path = pathlib.Path(sys.argv[1]) / "metrics.json"
+have = set(json.loads(path.read_text())["rows"]) if path.exists() else set()
+print(",".join(r for r in sys.argv[2].split(",") if r not in have))
+EOF
+}
+
+while read -r seed out rows; do
+  case "$seed" in ''|'#'*) continue ;; esac
+  [ -n "$(missing "$out" "$rows")" ] || continue
+  name="${seed}-${rows//,/+}"
+  exec 9>"runs/queue/$name.lock"
+  if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
+  echo "=== $(date -u +%FT%TZ) $name -> $out"
+  python recipes/reproduce/reproduce.py seed="$seed" out_dir="$out" threads=1 \
+      clip.enabled=false "rows=[$rows]" 'reference_rows=[]' \
+      hydra.run.dir="runs/hydra/queue-$name" </dev/null >"runs/queue/$name.log" 2>&1
+  rc=$?
+  flock -u 9
+  echo "=== $(date -u +%FT%TZ) $name rc=$rc (log runs/queue/$name.log)"
+  [ "$rc" -eq 0 ] || exit "$rc"
+done <"$QUEUE"
+echo "queue $QUEUE: nothing left to run here"
