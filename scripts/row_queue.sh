@@ -10,6 +10,7 @@
 # the next free item and the two never run the same call. A call stopped midway resumes from
 # its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later sitting").
 # One thread per call (two copies fill two cores); logs in `runs/queue/<seed>-<rows>.log`.
+# TKOOP_QUEUE_DRY_RUN=1: write each call to its log instead of running it.
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -35,7 +36,7 @@ while read -r seed out rows; do
   exec 9>"runs/queue/$name.lock"
   if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
   echo "=== $(date -u +%FT%TZ) $name -> $out"
-  python recipes/reproduce/reproduce.py seed="$seed" out_dir="$out" threads=1 \
+  ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py seed="$seed" out_dir="$out" threads=1 \
       clip.enabled=false "rows=[$rows]" 'reference_rows=[]' \
       hydra.run.dir="runs/hydra/queue-$name" </dev/null >"runs/queue/$name.log" 2>&1
   rc=$?
