@@ -106,3 +106,20 @@ def test_a_row_of_one_seed_only_is_summarised(tmp_path) -> None:
     cells = [c.strip() for c in line.strip("|").split("|")]
     assert cells[2:5] == ["", "170.0 [168.0, 171.0]", "170.0"]
     assert cells[-3] == "162.4"  # Table 8's DKRL beside it
+
+
+def test_table_2_marks_the_seeds_a_chain_lacks(tmp_path) -> None:
+    for seed, chains in ((0, {"incremental": [190.0, 195.0, 197.0]}),
+                         (1, {"incremental": [189.0, 196.0, 198.0],
+                              "no_dim_increment": [189.0, 193.5]})):
+        _write(tmp_path, "flat-go2", seed, {"incremental": 197.0})
+        path = tmp_path / "flat-go2" / "cpu" / f"seed{seed}" / "metrics.json"
+        metrics = json.loads(path.read_text())
+        metrics["chains"] = {c: {"eval_T_sur": v} for c, v in chains.items()}
+        path.write_text(json.dumps(metrics))
+    text = summarize(tmp_path / "flat-go2" / "cpu")
+    table = text[text.index("## Table 2"):]
+    assert "seeds 0 / 1" in table
+    assert "| incremental | 190.0 / 189.0 | 195.0 / 196.0 | 197.0 / 198.0 |" in table
+    # seed 0 has no ablation, seed 1 has two iterations of it: each cell says so
+    assert "| no_dim_increment | - / 189.0 | - / 193.5 | - / - |" in table

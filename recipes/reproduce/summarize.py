@@ -101,7 +101,8 @@ def summarize(folder: pathlib.Path) -> str:
     with open(folder / "summary.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *lines])
     md += ["", "## Table 2 at equal iteration counts (held-out references, plain protocol)", "",
-           "T_sur of each chain's T(j), per seed; the paper's Table 2 (average of Flat-Go2 and "
+           f"T_sur of each chain's T(j), seeds {' / '.join(map(str, seeds))} (- where a seed "
+           "has no such iteration yet); the paper's Table 2 (average of Flat-Go2 and "
            "Flat-G1): full 187.8, w/o Dim.I. 101.1, w/o Data.I. 52.5.", ""]
     chains = [c for c in ("incremental", "no_dim_increment", "no_data_increment")
               if any(c in runs[s].get("chains", {}) for s in seeds)]
@@ -112,9 +113,9 @@ def summarize(folder: pathlib.Path) -> str:
     for chain in chains:
         cells = []
         for j in range(depth):
-            values = [runs[s]["chains"][chain]["eval_T_sur"][j] for s in seeds
-                      if j < len(runs[s]["chains"].get(chain, {}).get("eval_T_sur", []))]
-            cells.append(" / ".join(f"{v:.1f}" for v in values))
+            values = [runs[s].get("chains", {}).get(chain, {}).get("eval_T_sur", [])
+                      for s in seeds]
+            cells.append(" / ".join(f"{v[j]:.1f}" if j < len(v) else "-" for v in values))
         md.append(f"| {chain} | " + " | ".join(cells) + " |")
     text = "\n".join(md) + "\n"
     (folder / "summary.md").write_text(text)
