@@ -36,8 +36,8 @@ while read -r seed out rows; do
   exec 9>"runs/queue/$name.lock"
   if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
   echo "=== $(date -u +%FT%TZ) $name -> $out"
-  ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py seed="$seed" out_dir="$out" threads=1 \
-      clip.enabled=false "rows=[$rows]" 'reference_rows=[]' \
+  ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py seed="$seed" \
+      out_dir="$out" threads=1 clip.enabled=false "rows=[$rows]" 'reference_rows=[]' \
       hydra.run.dir="runs/hydra/queue-$name" </dev/null >"runs/queue/$name.log" 2>&1
   rc=$?
   flock -u 9

@@ -30,26 +30,27 @@ def test_the_queue_runs_only_missing_items_in_order_and_skips_locked_ones(tmp_pa
     lock_dir.mkdir(parents=True, exist_ok=True)
     lock = lock_dir / f"6-{tag}.lock"
     holder = subprocess.Popen(["flock", str(lock), "sleep", "60"])
+    names = ("8-no_data_increment+no_dim_increment", "9-dkrl", f"6-{tag}")
     try:
         for _ in range(100):  # until the holder has the lock
             probe = subprocess.run(["flock", "-n", str(lock), "true"], check=False)
             if probe.returncode != 0:
                 break
         out = _queue(tmp_path, lines)
+        call = (lock_dir / f"{names[0]}.log").read_text()
     finally:
         holder.kill()
         holder.wait()
+        for name in names:
+            for suffix in (".lock", ".log"):
+                (lock_dir / f"{name}{suffix}").unlink(missing_ok=True)
     assert out.returncode == 0, out.stderr[-2000:]
     ran = [line.split()[2] for line in out.stdout.splitlines() if line.startswith("=== ")
            and "->" in line]
     assert ran == ["8-no_data_increment+no_dim_increment", "9-dkrl"]  # 7 done, 6 locked
     assert f"skip 6-{tag}: running elsewhere" in out.stdout
-    call = (lock_dir / "8-no_data_increment+no_dim_increment.log").read_text()
     assert f"seed=8 out_dir={partial}" in call and "rows=[no_data_increment,no_dim_increment]" \
         in call and "threads=1" in call
-    for name in ("8-no_data_increment+no_dim_increment", "9-dkrl", f"6-{tag}"):
-        for suffix in (".lock", ".log"):
-            (lock_dir / f"{name}{suffix}").unlink(missing_ok=True)
 
 
 def test_a_missing_queue_file_is_refused(tmp_path) -> None:
