@@ -151,3 +151,55 @@ def test_demonstrations_from_references_and_bad_input() -> None:
     assert torch.equal(demos.action_low[7], u[1].amin(0))
     with pytest.raises(TkoopConfigError, match="positive"):
         LearnedMPCCost(N_STATE, M, R=0.0)
+
+
+def test_dagger_recorder_keeps_the_visited_states_labelled_by_the_expert() -> None:
+    """On the real Go2, replay drives robot 0 off course from step 10 so that it fails:
+    the recorder's demonstrations are the tracked states (``data``) of every stride-th step
+    before each robot's failure, in robot-major order, with the window and box the
+    controller saw, the previously applied action (joint positions at step 0) and the
+    expert's label at that state."""
+    from _gait import gait_references
+
+    from tkoop.control.learning import DemonstrationRecorder
+    from tkoop.errors import TkoopDataError
+    from tkoop.tracking import TrackingConfig, make_tracking_env, track
+
+    refs = gait_references(noise=0.02, n=3, length=50)
+    cfg = TrackingConfig(steps=30, start_index=4, horizon=4)
+    calls = {"k": 0}
+
+    def off_course(td):
+        action = td["ref_action"].clone()
+        if calls["k"] >= 10:
+            action[0] += 0.6
+        calls["k"] += 1
+        return action
+
+    expert = lambda td: 2.0 * td["state"][:, :12] + 0.5  # a label that depends on the state
+    recorder = DemonstrationRecorder(off_course, expert, action_dim=12)
+    with pytest.raises(TkoopDataError, match="track with this controller first"):
+        recorder.demonstrations(torch.full((3,), 30))
+    assert recorder.qp_counts() is None
+    env = make_tracking_env("go2", 3, steps=cfg.steps)
+    out = track(env, recorder, refs, cfg, eps_fail=0.16, progress=False)
+    env.close()
+    t_sur = out["per_robot"]["T_sur"].long()
+    assert 10 <= int(t_sur[0]) < 30 and t_sur[1:].tolist() == [30, 30]
+    demos = recorder.demonstrations(t_sur, stride=3)
+    expected = [(i, k) for i in range(3) for k in range(0, 30, 3) if k < int(t_sur[i])]
+    assert len(demos) == len(expected)
+    data, low = out["data"], refs["action"].amin(1)
+    for d, (i, k) in enumerate(expected):
+        state = data["state"][i, k]  # state s = k is what step k's controller saw
+        assert torch.equal(demos.state[d], state)
+        assert torch.equal(demos.action[d], 2.0 * state[:12] + 0.5)
+        prev = state[:12] if k == 0 else data["action"][i, k - 1]
+        assert torch.equal(demos.action_prev[d], prev)
+        t = cfg.start_index + k
+        assert torch.equal(demos.reference[d], refs["state_noisy"][i, t + 1:t + 5])
+        assert torch.equal(demos.action_low[d], low[i])
+    both = demos.cat(demos)
+    assert len(both) == 2 * len(demos) and torch.equal(both.state[len(demos)], demos.state[0])
+    with pytest.raises(TkoopDataError, match="before a failure"):
+        recorder.demonstrations(torch.zeros(3))

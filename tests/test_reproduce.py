@@ -209,9 +209,11 @@ def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
 
 def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
     run = _run(tmp_path, data_dir, "rows=[incremental,incremental_learned_cost,"
-               "incremental_control_aware]", "reference_rows=[]", "protocols=[0.0]",
+               "incremental_control_aware,incremental_learned_cost_dagger]",
+               "reference_rows=[]", "protocols=[0.0]",
                "mpc_learning.steps=12", "mpc_learning.batch_size=4096",
-               "mpc_learning.lr_model=1e-3", "mpc_learning.demo_stride=8")
+               "mpc_learning.lr_model=1e-3", "mpc_learning.demo_stride=8",
+               "mpc_learning.dagger_rounds=1")
     assert run.returncode == 0, run.stderr[-3000:]
     rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
     assert rows["incremental_learned_cost"]["label"] == "Ours + learned cost"
@@ -232,6 +234,16 @@ def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
     fixed = load_checkpoint(tmp_path / "runs" / "mpc_learning" /
                             f"control_aware-incremental-T{j}.pt")["control"]
     assert fixed["Q"] == 1.0 and fixed["S"] == 0.0  # the config's weights, model tuned
+    # DAgger: a second fit on the references' steps plus the MPC's visited ones, labelled
+    dagger = load_checkpoint(tmp_path / "runs" / "mpc_learning" /
+                             f"learned_cost-dagger-incremental-T{j}.pt")
+    rounds = [[r for r in dagger["history"] if r["round"] == k] for k in (0, 1)]
+    assert rounds[0][0]["demonstrations"] < rounds[1][0]["demonstrations"]
+    assert "collected_T_sur" not in rounds[0][0] and 0 < rounds[1][0]["collected_T_sur"] <= 60
+    assert rounds[0][-1]["loss_imitation"] < rounds[0][0]["loss_imitation"]
+    assert dagger["settings"]["dagger_rounds"] == 1 and "dagger_rounds" not in load_checkpoint(
+        tmp_path / "runs" / "mpc_learning" / f"learned_cost-incremental-T{j}.pt")["settings"]
+    assert dagger["control"]["Q"] != learned["Q"]
     # the learned cost was tracked with: its plain row differs from Ours' (other weights)
     assert rows["incremental_learned_cost"]["tracking"]["0.0"] != rows["incremental"][
         "tracking"]["0.0"]

@@ -25,6 +25,7 @@ from tensordict import TensorDict
 from torch import nn
 
 from tkoop.control.learning import (
+    DemonstrationRecorder,
     ImitationConfig,
     LearnedMPCCost,
     MPCImitationLoss,
@@ -42,6 +43,7 @@ from tkoop.sharded_tracking import ControllerSpec, ShardConfig, track_sharded
 from tkoop.tracking import (
     TrackingConfig,
     make_tracking_env,
+    model_controller,
     references_tensor,
     track,
 )
@@ -190,11 +192,12 @@ class SuiteRunner:
         return self.controller_spec(model).build(env, self.tracking.seed)
 
     def track(self, model: nn.Module | None, refs: TensorDict, push: float = 0.0,
-              controller=None) -> dict:
+              controller=None, one_batch: bool = False) -> dict:
         """Tracks ``refs`` with the MPC of ``model`` (or with ``controller``), in one batch
-        or, with ``shards``, over workers (:mod:`tkoop.sharded_tracking`)."""
+        or, with ``shards`` (unless ``one_batch``: a controller that records what it sees
+        must stay in this process), over workers (:mod:`tkoop.sharded_tracking`)."""
         cfg = replace(self.tracking, push_velocity=push)
-        if self.shards is not None:
+        if self.shards is not None and not one_batch:
             return track_sharded(self.suite.robot, self.suite.terrain, self.tracking.seed,
                                  self.controller_spec(model, controller), refs, cfg,
                                  self.suite.eps_fail, self.shards, progress=self.progress)
@@ -214,13 +217,28 @@ class SuiteRunner:
 
     def learn_through_mpc(self, model: nn.Module, cfg: ImitationConfig, *,
                           demo_stride: int = 4, initial_S: float = 1e-3,
-                          training_data: tuple[TrajectoryUnion, torch.Tensor] | None = None
+                          training_data: tuple[TrajectoryUnion, torch.Tensor] | None = None,
+                          expert=None, dagger_rounds: int = 0
                           ) -> tuple[nn.Module, ControlConfig, list[dict]]:
         """Fits the MPC cost and/or the model (a copy) so that the MPC's first action
         imitates the recorded actions of the increment references (training references
         only: the held-out ones never enter), :func:`tkoop.control.learning.fit_through_mpc`;
-        ``training_data`` = (D(j), ids) feeds Eq. 6 while the model learns. Returns the
-        model, the control config with the (learned) weights and the history."""
+        ``training_data`` = (D(j), ids) feeds Eq. 6 while the model learns.
+
+        DAgger (``dagger_rounds`` > 0, with the ``expert`` controller that made the
+        references, e.g. :class:`tkoop.tracking.ppo_controller`): after each fit, the MPC as
+        learned so far tracks the increment references (plain protocol), the states it
+        visits before each robot fails are labelled with the expert's actions
+        (:class:`~tkoop.control.learning.DemonstrationRecorder`, every ``demo_stride``-th
+        step) and added to the demonstrations, and the fit continues on the union
+        (``cfg.steps`` more, a fresh Adam). Returns the model, the control config with the
+        (learned) weights and the history (its rows name their ``round``, the size of the
+        demonstration set, and from round 1 on the increment references' T_sur under the
+        MPC that collected them)."""
+        if dagger_rounds < 0 or (dagger_rounds and expert is None):
+            raise TkoopConfigError(f"dagger_rounds must be >= 0, and > 0 needs the expert "
+                                   f"that labels the visited states (got {dagger_rounds}, "
+                                   f"expert {expert!r})")
         if self.method not in ("incremental", "dkuc"):
             raise TkoopConfigError(f"learning through the MPC needs one linear operator "
                                    f"(incremental, dkuc), not {self.method!r}")
@@ -241,12 +259,31 @@ class SuiteRunner:
                 generator=torch.Generator().manual_seed(cfg.seed),
                 weighting=self.train_cfg.replay_weighting)
             kstep, batches = build_loss(self.method, model, self.model_cfg), buffer.sample
-        history = fit_through_mpc(loss, demos, cfg, kstep_loss=kstep, kstep_batches=batches,
-                                  progress=self.progress)
+        history, collected = [], {}
+        for r in range(dagger_rounds + 1):
+            if r > 0:  # DAgger: the current MPC's visited states, labelled by the expert
+                control = self._learned_control(cost, cfg)
+                recorder = DemonstrationRecorder(model_controller(
+                    self.method, model.eval(), loss.u_min, loss.u_max, self.tracking.horizon,
+                    Q=control.Q, R=control.R, S=control.S), expert, self.action_dim)
+                out = self.track(None, self.suite.increment_refs, controller=recorder,
+                                 one_batch=True)
+                demos = demos.cat(recorder.demonstrations(out["per_robot"]["T_sur"],
+                                                          stride=demo_stride))
+                collected = {"collected_T_sur": float(out["metrics"]["T_sur"])}
+            rows = fit_through_mpc(loss, demos, replace(cfg, seed=cfg.seed + r),
+                                   kstep_loss=kstep, kstep_batches=batches,
+                                   progress=self.progress)
+            history += [{**row, "round": r, "demonstrations": len(demos), **collected}
+                        for row in rows]
+        return model.eval(), self._learned_control(cost, cfg), history
+
+    def _learned_control(self, cost: LearnedMPCCost, cfg: ImitationConfig) -> ControlConfig:
+        """This runner's control config with ``cost``'s weights where the cost is learned."""
+        if not cfg.learn_cost:
+            return self.control
         learned = cost.as_config()
-        control = replace(c, Q=learned["Q"], R=learned["R"], S=learned["S"]) \
-            if cfg.learn_cost else c
-        return model.eval(), control, history
+        return replace(self.control, Q=learned["Q"], R=learned["R"], S=learned["S"])
 
     def track_increment_refs(self, model: nn.Module) -> dict:
         return self.track(model, self.suite.increment_refs)

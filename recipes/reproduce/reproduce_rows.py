@@ -25,6 +25,15 @@ class Row:
     select: str = "first"  # "track_converge" (the paper's rule), "first", "last"
     tuning: str | None = None  # learned through the MPC: learned_cost, control_aware, or
     # cost_and_model (recipes/mpc_learning/learn.py)
+    demos: str = "references"  # a tuning row's demonstrations: the references' steps, or
+    # "visited": DAgger, with the states the MPC visits labelled by the walking policy
+
+    @property
+    def tuning_key(self) -> str | None:
+        """The name of a tuning row's learned model and weights (cache files)."""
+        if self.tuning is None:
+            return None
+        return self.tuning + ("-dagger" if self.demos == "visited" else "")
 
 
 CHAINS = {"incremental": Chain("incremental"),
@@ -44,5 +53,11 @@ ROWS = {"incremental": Row("Ours", "incremental", "track_converge"),
                                          "track_converge", tuning="control_aware"),
         "incremental_cost_and_model": Row("Ours + learned cost and model", "incremental",
                                           "track_converge", tuning="cost_and_model"),
+        "incremental_learned_cost_dagger": Row("Ours + learned cost (DAgger)", "incremental",
+                                               "track_converge", tuning="learned_cost",
+                                               demos="visited"),
+        "incremental_control_aware_dagger": Row("Ours + control-aware fine-tuning (DAgger)",
+                                                "incremental", "track_converge",
+                                                tuning="control_aware", demos="visited"),
         "ppo": Row("ppo (reference policy)")}
 LABELS = {name: row.label for name, row in ROWS.items()}

@@ -31,8 +31,11 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
     Eq. 6 alongside (``control_aware``) through the MPC, on the increment references; and
     its evaluation (E_pre(k), held-out references plain) with those weights."""
     row = ROWS[name]
-    path = runs / "mpc_learning" / f"{row.tuning}-{row.chain}-T{j}.pt"
+    path = runs / "mpc_learning" / f"{row.tuning_key}-{row.chain}-T{j}.pt"
     settings = OmegaConf.to_container(cfg.mpc_learning, resolve=True)
+    dagger = row.demos == "visited"
+    if not dagger:  # DAgger's own settings do not touch the other rows' caches
+        settings = {k: v for k, v in settings.items() if not k.startswith("dagger")}
     if path.is_file():
         payload = load_checkpoint(path)
         if payload["settings"] != settings:
@@ -50,9 +53,12 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
                            lr_model=float(ml.lr_model), seed=int(cfg.seed))
     learner, method = learners[row.chain], CHAINS[row.chain].method
     runner = runner_for(cfg, suite, method)
+    expert = ppo_controller(load_walking_policy(hydra.utils.to_absolute_path(cfg.policy))[0]) \
+        if dagger else None
     model, control, history = runner.learn_through_mpc(
         learner.model(j), icfg, demo_stride=int(ml.demo_stride),
-        initial_S=float(ml.initial_S), training_data=learner.training_data(j))
+        initial_S=float(ml.initial_S), training_data=learner.training_data(j),
+        expert=expert, dagger_rounds=int(ml.dagger_rounds) if dagger else 0)
     learn_seconds = time.perf_counter() - start
     evaluation = runner.with_control(control).evaluate(model)
     payload = {"settings": settings, "model": model_payload(method, model),
@@ -103,7 +109,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
     for name in list(cfg.rows) + list(cfg.reference_rows):
         row = ROWS[name]
         j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
-        key = (f"{row.tuning}-" if row.tuning else "") + \
+        key = (f"{row.tuning_key}-" if row.tuning else "") + \
             (f"{row.chain}-T{j}" if row.chain else name)
         path = runs / "tracking" / f"{key}.pt"
         evaluation = row_evaluation(cfg, suite, learners, name, j, runs)

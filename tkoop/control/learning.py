@@ -22,6 +22,12 @@ torch) into
 The argmin of Eq. 5 is unchanged when Q, R and S are scaled together, so only their ratios
 are identifiable; :class:`LearnedMPCCost` keeps the mean of theta_q at its start value
 (``fix_scale``) so the problem has one solution.
+
+The demonstrations are the references' own steps (:func:`demonstrations`), or, with DAgger
+(Ross, Gordon and Bagnell 2011), those aggregated with the states that the MPC itself
+visits while it tracks, labelled by the expert that made the references
+(:class:`DemonstrationRecorder`): a cost that imitates the expert only at the expert's own
+states need not be right near them, where the closed loop goes.
 """
 
 from __future__ import annotations
@@ -88,10 +94,17 @@ class Demonstrations:
     def __len__(self) -> int:
         return self.state.shape[0]
 
+    def cat(self, other: Demonstrations) -> Demonstrations:
+        """Both sets of steps (DAgger's aggregation)."""
+        return Demonstrations(**{k: torch.cat([getattr(self, k), getattr(other, k).to(
+            getattr(self, k).dtype)]) for k in _DEMO_KEYS})
+
     def batch(self, index: torch.Tensor) -> TensorDict:
-        return TensorDict({k: getattr(self, k)[index] for k in (
-            "state", "reference", "action", "action_prev", "action_low", "action_high")},
-            batch_size=[len(index)])
+        return TensorDict({k: getattr(self, k)[index] for k in _DEMO_KEYS},
+                          batch_size=[len(index)])
+
+
+_DEMO_KEYS = ("state", "reference", "action", "action_prev", "action_low", "action_high")
 
 
 def demonstrations(refs: TensorDictBase, horizon: int, start: int = 1,
@@ -114,6 +127,56 @@ def demonstrations(refs: TensorDictBase, horizon: int, start: int = 1,
     return Demonstrations(state=flat(x[:, steps]), reference=flat(x[:, window]),
                           action=flat(u[:, steps]), action_prev=flat(u[:, steps - 1]),
                           action_low=flat(low), action_high=flat(high))
+
+
+class DemonstrationRecorder:
+    """A tracking controller (for :func:`tkoop.tracking.track`) that applies ``controller``'s
+    actions and records, at every step, DAgger's data: the state the closed loop visited,
+    the reference window and action box the controller was given, its previous action (u_{-1}
+    of the smoothing term; the joint positions at the first step, as
+    :class:`~tkoop.control.policy.KoopmanMPCPolicy` starts) and ``expert``'s action at that
+    state, the label. ``expert`` reads the same step TensorDict (e.g. the walking policy's
+    ``observation``: :class:`tkoop.tracking.ppo_controller`)."""
+
+    def __init__(self, controller, expert, action_dim: int) -> None:
+        self.controller, self.expert, self.action_dim = controller, expert, action_dim
+        self.reset()
+
+    def reset(self) -> None:
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+        self._steps: list[dict[str, torch.Tensor]] = []
+        self._prev: torch.Tensor | None = None
+
+    def qp_counts(self) -> tuple[int, int] | None:
+        counts = getattr(self.controller, "qp_counts", None)
+        return counts() if counts is not None else None
+
+    def __call__(self, td: TensorDictBase) -> torch.Tensor:
+        action = self.controller(td)
+        state = td["state"]
+        prev = state[:, :self.action_dim] if self._prev is None else self._prev
+        unbounded = torch.full_like(action, float("inf"))  # the joint range: the loss's own
+        self._steps.append({"state": state, "reference": td["reference"],
+                            "action": self.expert(td), "action_prev": prev,
+                            "action_low": td.get("action_low", -unbounded),
+                            "action_high": td.get("action_high", unbounded)})
+        self._prev = action
+        return action
+
+    def demonstrations(self, steps_valid: torch.Tensor, stride: int = 1) -> Demonstrations:
+        """Every ``stride``-th recorded step k of robot i with k < ``steps_valid[i]`` (its
+        T_sur: the steps before it failed; a fallen robot's states teach nothing)."""
+        if not self._steps:
+            raise TkoopDataError("nothing recorded: track with this controller first")
+        stacked = {k: torch.stack([s[k] for s in self._steps], 1) for k in _DEMO_KEYS}
+        n, length = stacked["state"].shape[:2]
+        k = torch.arange(length)[None]
+        keep = (k < torch.as_tensor(steps_valid).reshape(n, 1)) & (k % max(1, stride) == 0)
+        if not keep.any():
+            raise TkoopDataError("no recorded step before a failure: every robot failed at "
+                                 "its first step")
+        return Demonstrations(**{key: v[keep] for key, v in stacked.items()})
 
 
 class MPCImitationLoss(LossModule):

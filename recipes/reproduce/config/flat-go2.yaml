@@ -106,6 +106,9 @@ mpc_learning:                # rows incremental_learned_cost / incremental_contr
   learn_encoder: false       # control_aware: A and B only (true: the lifting network too)
   demo_stride: 4             # every 4th step of each increment reference window
   initial_S: 1.0e-3          # learned_cost: the smoothing weight starts here (S > 0)
+  dagger_rounds: 2           # rows *_dagger: rounds of tracking the increment references with
+                             # the MPC learned so far, its visited states labelled by the
+                             # walking policy (`policy`) and added to the demonstrations
 clip:                        # tracking.mp4 (+ tracking_frame.png, clip_states.pt) next to
   enabled: true              # the tables: the first held-out references, plain and under
   rows: [incremental, best_baseline, replay]  # the strongest push, rows side by side
