@@ -16,11 +16,13 @@ env:
 # policy is trained from scratch on rough ground with the Flat-Go2 settings and budget
 # (12M steps, as the flat Go2 and A1 policies), decided before the run: if it misses the
 # issue's bar (survival >= 0.98, v_x MAE <= 0.1 m/s on rough ground) the budget doubles.
+# At 12M it missed the bar (evaluate.py --terrain rough: survival 0.992, v_x MAE 0.203 m/s;
+# flat: 1.0, 0.144), so the run goes on, resumed, to 24M: checkpoints/ppo/rough-go2/README.md.
 init_from: null
 loss:
   critic_warmup_iterations: 0
 collector:
-  total_frames: 12_000_000
+  total_frames: 24_000_000
 logger:
   group: ppo-rough-go2
   exp_name: ppo-rough-go2
