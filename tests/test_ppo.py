@@ -158,7 +158,8 @@ def test_legs_only_actor_holds_the_other_joints_at_q0() -> None:
 
 
 def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
-    """The flat-h1 config (legs-only actor, gait clock and its rewards) for two iterations."""
+    """The flat-h1 config (legs-only actor, gait clock and its rewards, symmetry) for two
+    iterations."""
     run_dir = tmp_path / "ppo-h1"
     command = _command(run_dir, 8, 2, "checkpoint.interval=1")
     subprocess.run([*command[:2], "--config-name", "flat-h1", *command[2:]], check=True,
@@ -169,6 +170,8 @@ def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
     assert td["observation"].shape[-1] == 12 + 3 * 19 + 2  # the clock's sin and cos
     history = _history(run_dir)
     assert any("gait_contact" in column for column in history[0])  # logged reward term
+    # the config's symmetry: augmented minibatches and a finite, positive mirror loss
+    assert all(0 < float(row["loss_mirror"]) < 1 for row in history)
     q0 = torch.tensor(env.spec.default_pose)
     arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
     torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))

@@ -43,6 +43,7 @@ from tkoop.rl.ppo import (
     nan_guard,
     policy_joints,
 )
+from tkoop.rl.symmetry import RobotMirror, mirror_loss
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
@@ -73,6 +74,10 @@ def main(cfg: DictConfig) -> None:
                               normalize_advantage=True)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.optim.lr)
     minibatch = frames_per_batch // int(cfg.loss.minibatches)
+    # symmetry (tkoop.rl.symmetry): each minibatch with its mirror image, and/or a mirror loss
+    symmetry = cfg.loss.get("symmetry") or {}
+    augment, mirror_coeff = bool(symmetry.get("augment")), float(symmetry.get("mirror_loss", 0))
+    mirror = RobotMirror.of(env) if augment or mirror_coeff > 0 else None
     lr, iteration, history = float(cfg.optim.lr), 0, []
 
     # ---- resume --------------------------------------------------------------------------
@@ -127,9 +132,15 @@ def main(cfg: DictConfig) -> None:
         warm_up = iteration < int(cfg.loss.get("critic_warmup_iterations", 0))
         for _ in range(int(cfg.loss.epochs)):
             for batch in buffer:
+                observed = batch["observation"]
+                if augment:  # the batch and its mirror image (rsl_rl's data augmentation)
+                    batch = torch.cat([batch, mirror.batch(batch)])
                 losses = loss_module(batch)
                 total = losses["loss_critic"] if warm_up else (
                     losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"])
+                if mirror_coeff > 0 and not warm_up:
+                    losses["loss_mirror"] = mirror_loss(actor, mirror, observed)
+                    total = total + mirror_coeff * losses["loss_mirror"]
                 nan_guard({"total": total.detach()}, iteration)
                 optimizer.zero_grad()
                 total.backward()
@@ -155,6 +166,8 @@ def main(cfg: DictConfig) -> None:
                "loss_objective": float(losses["loss_objective"]),
                "loss_critic": float(losses["loss_critic"]), "kl": kl, "lr": lr,
                "action_std": float(batch["scale"].mean()),
+               **({"loss_mirror": float(losses["loss_mirror"])} if "loss_mirror" in losses.keys()
+                  else {}),
                **{f"reward/{k}": float(terms[k].mean()) for k in terms.keys()}}
         history.append(row)
         if logger is not None:

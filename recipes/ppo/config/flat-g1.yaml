@@ -32,6 +32,10 @@ env:
       feet_swing_height_l2: -20.0    # unitree_rl_gym feet_swing_height
 policy:
   controlled_joints: [hip, knee, ankle]
+loss:
+  symmetry:                    # IsaacLab's G1FlatSymmetryPPORunnerCfg: augmentation and a
+    augment: true              # mirror loss of 0.1 (shared/reference/locomotion.md 2)
+    mirror_loss: 0.1
 collector:
   total_frames: 50_000_000     # locomotion.md: 50-150M for a humanoid with these measures
 logger:

@@ -47,6 +47,9 @@ loss:
   max_grad_norm: 1.0
   critic_warmup_iterations: 0  # > 0 (fine-tuning from init_from): that many iterations fit
                                # only the critic (ours; not in rsl_rl)
+  symmetry:                    # left-right symmetry (tkoop.rl.symmetry; rsl_rl symmetry_cfg)
+    augment: false             # each minibatch with its mirror image
+    mirror_loss: 0.0           # weight of (mu(M o) - M mu(o))^2 on the actor's mean
 optim:
   lr: 1.0e-3
   desired_kl: 0.01             # rsl_rl adaptive schedule on the analytic Gaussian KL
