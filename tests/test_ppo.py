@@ -65,8 +65,12 @@ def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Pa
     """Resumed in its own dir, or from its last.pt alone in a fresh dir (the next sitting's
     checkout, ``checkpoint.resume_from``): both end like the uninterrupted run."""
     straight, killed = tmp_path / "straight", tmp_path / "killed"
-    args = ("checkpoint.interval=2",)
+    # a command curriculum that widens after every iteration: its state must resume too
+    args = ("checkpoint.interval=2",
+            "env.command_curriculum={start:0.3,step:0.1,threshold:0.001}")
     subprocess.run(_command(straight, 16, 6, *args), check=True, capture_output=True)
+    shares = [float(row["command_share"]) for row in _history(straight)]
+    assert shares == pytest.approx([0.4, 0.5, 0.6, 0.7, 0.8, 0.9])
     process = subprocess.Popen(_command(killed, 16, 6, *args), stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
@@ -172,6 +176,7 @@ def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
     assert any("gait_contact" in column for column in history[0])  # logged reward term
     # the config's symmetry: augmented minibatches and a finite, positive mirror loss
     assert all(0 < float(row["loss_mirror"]) < 1 for row in history)
+    assert all(float(row["command_share"]) >= 0.3 for row in history)  # its curriculum
     q0 = torch.tensor(env.spec.default_pose)
     arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
     torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))

@@ -35,6 +35,7 @@ from tqdm import tqdm
 from tkoop.errors import TkoopConfigError
 from tkoop.policies import gaussian_kl, make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
+from tkoop.rl.curriculum import CommandCurriculum
 from tkoop.rl.ppo import (
     adapt_learning_rate,
     load_loss_state,
@@ -56,6 +57,10 @@ def main(cfg: DictConfig) -> None:
 
     # ---- env, policy, collector --------------------------------------------------------
     env = make_env(cfg.env)
+    curriculum = None  # narrow velocity commands first (tkoop.rl.curriculum), before any reset
+    if cfg.env.get("command_curriculum"):
+        curriculum = CommandCurriculum(env.cfg.commands, **cfg.env.command_curriculum)
+        curriculum.apply(env)
     obs_dim = env.observation_spec["observation"].shape[-1]
     actor, critic, obs_norm = make_walking_actor_critic(
         obs_dim, env.spec.default_pose, action_scale=cfg.policy.action_scale,
@@ -99,6 +104,9 @@ def main(cfg: DictConfig) -> None:
         collector._carrier = ckpt["carrier"]  # the observation the next batch continues from
         torch.set_rng_state(ckpt["torch_rng"])
         lr, iteration, history = ckpt["lr"], ckpt["iteration"], ckpt["history"]
+        if curriculum is not None:
+            curriculum.load_state_dict(ckpt["curriculum"])
+            curriculum.apply(env)
         print(f"resumed {last} at iteration {iteration}")
     elif cfg.get("init_from"):  # fine-tuning: the actor (and its observation statistics)
         # of a trained policy; critic, optimiser and learning rate start fresh
@@ -169,6 +177,10 @@ def main(cfg: DictConfig) -> None:
                **({"loss_mirror": float(losses["loss_mirror"])} if "loss_mirror" in losses.keys()
                   else {}),
                **{f"reward/{k}": float(terms[k].mean()) for k in terms.keys()}}
+        if curriculum is not None:  # widen after an iteration that tracked well
+            if curriculum.update(row["reward/track_lin_vel_xy_exp"]):
+                curriculum.apply(env)
+            row["command_share"] = curriculum.share
         history.append(row)
         if logger is not None:
             logger.log_metrics(row, step=row["frames"])
@@ -182,7 +194,8 @@ def main(cfg: DictConfig) -> None:
                 "optimizer": optimizer.state_dict(), "collector": collector.state_dict(),
                 "env": env.simulation_state(), "carrier": collector._carrier.clone(),
                 "torch_rng": torch.get_rng_state(), "lr": lr, "iteration": iteration,
-                "history": history, "config": config})
+                "history": history, "config": config,
+                "curriculum": curriculum.state_dict() if curriculum else None})
             save_policy(run_dir / "policy.pt", actor, obs_dim, env.spec.default_pose, config,
                         iteration, frames_per_batch)
             write_history(history, run_dir)

@@ -11,6 +11,10 @@ defaults:
   - flat-go2
   - _self_
 env:
+  command_curriculum:          # legged_gym's curriculum (threshold 0.8 of the tracking term):
+    start: 0.3                 # +-0.3 m/s forward, +-0.15 sideways at first, +10 % of the
+    step: 0.1                  # final range after each iteration that tracks above 0.8
+    threshold: 0.8
   robot: g1
   gait:
     period_s: 0.8

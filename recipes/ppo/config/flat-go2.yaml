@@ -15,6 +15,9 @@ env:
     heading_command: true
     standing_fraction: 0.05
     resample_interval_s: 10.0
+  command_curriculum: null     # {start, step, threshold}: v_x, v_y ranges start at `start` x
+                               # the above and widen by `step` after an iteration whose
+                               # velocity-tracking term beats `threshold` (tkoop.rl.curriculum)
   reward:                      # r = max(0, dt * sum_i w_i term_i); terms: tkoop.envs.rewards
     weights:                   # IsaacLab flat Go2 + the design prototype's pose term
       track_lin_vel_xy_exp: 1.0
