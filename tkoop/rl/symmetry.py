@@ -73,10 +73,10 @@ def joint_mirror(model: mujoco.MjModel, joints: tuple[str, ...], default_pose,
     the default pose, and the bodies it carries (frame origins and centres of mass) must
     match the mirror images of its partner's within ``tol`` [m] for one of the two signs,
     and clearly not for the other. Only the limbs are compared: sensors fixed to the trunk
-    (ANYmal's cameras and lidar) need not be symmetric. The Menagerie and URDF models are
-    symmetric to 0.3 mm (ANYmal D's legs) and 5 mm (H1's torso, G1's waist: centres of
-    mass slightly off the plane), which ``tol`` = 1 cm accepts: the augmentation treats
-    them as symmetric."""
+    (ANYmal's cameras and lidar) need not be symmetric. Measured (best sign's error at
+    ``delta`` 0.5 rad): ANYmal D's legs 0.3 mm, G1's waist 0.6 mm, H1's torso 4.9 mm
+    (centres of mass slightly off the plane), which ``tol`` = 1 cm accepts: the
+    augmentation treats them as symmetric."""
     names = list(joints)
     perm = np.array([names.index(mirror_name(n)) if mirror_name(n) in names else -1
                      for n in names])
