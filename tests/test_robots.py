@@ -32,7 +32,7 @@ def test_spec_matches_the_paper(name: str) -> None:
     assert spec.horizon == (24 if name == "h1" else 16)
 
 
-@pytest.mark.parametrize("name", ALL_ROBOTS)
+@pytest.mark.parametrize("name", ALL_ROBOTS + ("h1_isaaclab", "g1_isaaclab"))
 def test_position_servos_are_the_papers_pd(name: str) -> None:
     """tau = clip(kp (u - j) - kd dj, +-tau_max), checked on one physics step."""
     robot = load_robot(name)
@@ -174,3 +174,29 @@ def test_unknown_terrain() -> None:
 
 def test_registry_is_complete() -> None:
     assert set(ROBOTS) >= set(ALL_ROBOTS)
+
+
+def test_isaaclab_gain_variants_carry_isaaclabs_values() -> None:
+    """H1_CFG / G1_CFG of isaaclab_assets, joint by joint; everything else is the base spec's."""
+    h1, h1_rl = get_robot_spec("h1"), get_robot_spec("h1_isaaclab")
+    leg = {"hip_yaw": (150, 5), "hip_roll": (150, 5), "hip_pitch": (200, 5), "knee": (200, 5),
+           "ankle": (20, 4)}
+    expected = [leg[j.split("_", 1)[1]] for j in h1.joints[:10]] + [(200, 5)] + [(40, 10)] * 8
+    assert list(zip(h1_rl.kp, h1_rl.kd)) == expected
+    g1, g1_rl = get_robot_spec("g1"), get_robot_spec("g1_isaaclab")
+    leg = [(200, 5), (150, 5), (150, 5), (200, 5), (20, 2), (20, 2)]  # pitch, roll, yaw, knee,
+    assert list(zip(g1_rl.kp, g1_rl.kd)) == leg * 2 + [(200, 5)] + [(40, 10)] * 10  # ankles
+    for base, variant in ((h1, h1_rl), (g1, g1_rl)):
+        assert (variant.joints, variant.default_pose, variant.torque_limit, variant.eps_fail,
+                variant.horizon) == (base.joints, base.default_pose, base.torque_limit,
+                                     base.eps_fail, base.horizon)
+
+
+def test_with_gains_needs_exactly_one_pattern_per_joint() -> None:
+    go2 = get_robot_spec("go2")
+    with pytest.raises(TkoopConfigError, match="matches 0 gain patterns"):
+        go2.with_gains("go2_soft", {r".*_hip_joint": (10.0, 0.5)}, source="test")
+    with pytest.raises(TkoopConfigError, match="matches 2 gain patterns"):
+        go2.with_gains("go2_soft", {r".*": (10.0, 0.5), r"FL_.*": (5.0, 0.1)}, source="test")
+    soft = go2.with_gains("go2_soft", {r".*": (10.0, 0.25)}, source="test")
+    assert soft.kp == (10.0,) * 12 and soft.kd == (0.25,) * 12 and soft.name == "go2_soft"

@@ -161,4 +161,29 @@ G1 = RobotSpec(
     notes="Menagerie's 29-DoF G1 with six joints welded (Unitree's shipped 23-DoF set).",
 )
 
-ROBOTS: dict[str, RobotSpec] = {s.name: s for s in (GO2, A1, ANYMAL_D, H1, G1)}
+# The humanoids under IsaacLab's RL gains (implicit actuators of H1_CFG and G1_CFG in
+# isaaclab_assets, shared/reference/locomotion.md 1), the gains the paper's simulator runs.
+# They cannot hold the standing pose on the PD alone (tests/test_env.py), so episodes start
+# from the kinematic pose and a walking policy balances them. Which gains a humanoid suite
+# uses is its PPO config's env.robot (the rule: docs/recipes/ppo.md, "Which PD gains").
+H1_ISAACLAB = H1.with_gains(
+    "h1_isaaclab",
+    {r".*_hip_(yaw|roll)": (150.0, 5.0), r".*_hip_pitch|.*_knee|torso": (200.0, 5.0),
+     r".*_ankle": (20.0, 4.0), r".*_(shoulder_.*|elbow)": (40.0, 10.0)},
+    source="gains: IsaacLab H1_CFG (hip yaw/roll 150, hip pitch/knee/torso 200, kd 5; ankle "
+           "20, kd 4; arms 40, kd 10); pose: IsaacLab H1_CFG; torque limits: Menagerie h1.xml "
+           "(IsaacLab: 300, ankle 100)",
+    display_name="Unitree H1 (IsaacLab gains)", stands_on_pd=False)
+G1_ISAACLAB = G1.with_gains(
+    "g1_isaaclab",
+    {r".*_hip_(yaw|roll)_joint": (150.0, 5.0),
+     r".*_(hip_pitch|knee)_joint|waist_yaw_joint": (200.0, 5.0),
+     r".*_ankle_(pitch|roll)_joint": (20.0, 2.0),
+     r".*_(shoulder_.*|elbow|wrist_roll)_joint": (40.0, 10.0)},
+    source="gains: IsaacLab G1_CFG (the 37-DoF G1: hip yaw/roll 150, hip pitch/knee/torso 200, "
+           "kd 5; feet 20, kd 2; arms 40, kd 10; its torso gains on the 23-DoF waist yaw); "
+           "pose: unitree_rl_mjlab G1-23 default; torque limits: Menagerie actuatorfrcrange",
+    display_name="Unitree G1 (23 DoF, IsaacLab gains)", stands_on_pd=False)
+
+ROBOTS: dict[str, RobotSpec] = {
+    s.name: s for s in (GO2, A1, ANYMAL_D, H1, G1, H1_ISAACLAB, G1_ISAACLAB)}

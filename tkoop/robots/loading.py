@@ -225,12 +225,16 @@ def _settled_standing_qpos(model: mujoco.MjModel, robot: RobotSpec, qpos_adr: np
     robot is dropped from the kinematic height onto flat ground holding q0 for
     ``seconds``; the settled configuration, with x, y and yaw zeroed, is where
     every episode starts. A robot that tips over doing so cannot stand with
-    its spec's gains and pose: that is an error, not a silent fall.
+    its spec's gains and pose: that is an error, not a silent fall. A spec with
+    ``stands_on_pd=False`` (RL gains) starts from the kinematic pose instead, 5 mm above
+    the ground, as IsaacLab's ``init_state``.
     """
     data = mujoco.MjData(model)
     data.qpos[:] = model.qpos0
     data.qpos[0:7] = (0.0, 0.0, _standing_height(model, robot, qpos_adr) + 0.005, 1, 0, 0, 0)
     data.qpos[qpos_adr] = robot.default_pose
+    if not robot.stands_on_pd:
+        return data.qpos.copy()
     data.ctrl[:] = robot.default_pose
     for _ in range(int(round(seconds / model.opt.timestep))):
         mujoco.mj_step(model, data)

@@ -18,6 +18,9 @@ with the joint target :math:`j^d = u_t` the action.
 
 from __future__ import annotations
 
+import dataclasses
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -129,6 +132,10 @@ class RobotSpec:
     horizon: int = 16  # H of the paper (Table 5): 24 for H1, 16 otherwise
     # MjOption fields set on top of the model file's, e.g. {"impratio": 100.0}
     physics_options: dict[str, float | int] = field(default_factory=dict)
+    # True: the PD alone holds the default pose, and episodes start from that equilibrium;
+    # False (RL gains of a humanoid): they start from the kinematic default pose with the feet
+    # on the ground (IsaacLab's init_state), and a walking policy must balance the robot
+    stands_on_pd: bool = True
 
     def __post_init__(self) -> None:
         n = len(self.joints)
@@ -138,6 +145,29 @@ class RobotSpec:
                 raise TkoopConfigError(
                     f"robot {self.name!r}: {label} has {len(values)} entries but the spec "
                     f"lists {n} joints; give one value per joint, in joint order")
+
+    def with_gains(self, name: str, gains: Mapping[str, tuple[float, float]], source: str,
+                   display_name: str | None = None, stands_on_pd: bool = True) -> RobotSpec:
+        """This robot under other PD gains, as a spec of its own (register it with
+        :func:`tkoop.robots.register_robot` to use it by ``name``).
+
+        ``gains`` maps a regular expression over joint names (``re.fullmatch``) to
+        (k_p [N m/rad], k_d [N m s/rad]); every joint must match exactly one pattern. The
+        model, pose, torque limits and eps_fail stay; ``source`` replaces ``gains_source``;
+        ``stands_on_pd=False`` for gains that cannot hold the default pose open loop.
+        """
+        kp, kd = [], []
+        for joint in self.joints:
+            hits = [pattern for pattern in gains if re.fullmatch(pattern, joint)]
+            if len(hits) != 1:
+                raise TkoopConfigError(
+                    f"robot {name!r}: joint {joint!r} of {self.name!r} matches "
+                    f"{len(hits)} gain patterns ({hits}); give exactly one per joint")
+            kp.append(float(gains[hits[0]][0]))
+            kd.append(float(gains[hits[0]][1]))
+        return dataclasses.replace(self, name=name, kp=tuple(kp), kd=tuple(kd),
+                                   gains_source=source, stands_on_pd=stands_on_pd,
+                                   display_name=display_name or f"{self.display_name} ({name})")
 
     @property
     def num_joints(self) -> int:
