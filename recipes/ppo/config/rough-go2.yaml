@@ -17,7 +17,8 @@ env:
 # (12M steps, as the flat Go2 and A1 policies), decided before the run: if it misses the
 # issue's bar (survival >= 0.98, v_x MAE <= 0.1 m/s on rough ground) the budget doubles.
 # At 12M it missed the bar (evaluate.py --terrain rough: survival 0.992, v_x MAE 0.203 m/s;
-# flat: 1.0, 0.144), so the run goes on, resumed, to 24M: checkpoints/ppo/rough-go2/README.md.
+# flat: 1.0, 0.144), so the run went on, resumed, to 24M, where it meets the bar: survival 1.0,
+# v_x MAE 0.051 m/s on rough ground (flat: 1.0, 0.044; checkpoints/ppo/rough-go2/README.md).
 init_from: null
 loss:
   critic_warmup_iterations: 0
