@@ -112,8 +112,8 @@ def test_every_robot_stands_for_5_s_holding_its_default_pose(robot: str) -> None
 @pytest.mark.parametrize("robot", ["h1_isaaclab", "g1_isaaclab"])
 def test_humanoids_under_isaaclab_gains_fall_on_the_pd_alone(robot: str) -> None:
     """The reason the default humanoid specs carry stiff servos: at IsaacLab's gains (ankle
-    kp 20 against m g h of about 500 N m/rad) the default pose is not held open loop, so a
-    walking policy must balance the robot (the issue-12 check under a zero command)."""
+    kp 20) the default pose is not held open loop, so a walking policy must balance the
+    robot (``stands_on_pd=False``)."""
     env = LeggedEnv(robot, num_envs=2, seed=0)
     td = env.reset()
     fell = torch.zeros(2, dtype=torch.bool)
