@@ -122,7 +122,10 @@ H1 = RobotSpec(
         "IsaacLab H1_CFG; torque limits: Menagerie h1.xml. Departure: the RL gains of "
         "unitree_rl_gym / IsaacLab (ankle kp 20-40) cannot hold the standing pose open loop "
         "(ankle stiffness below m g h = 500 N m/rad), which the standing check and a linear MPC "
-        "without a balance policy both need"),
+        "without a balance policy both need. Kept for Flat-H1 by the pre-registered gains "
+        "pilot (docs/recipes/ppo.md, 'Which PD gains'; 3M steps each, last 20 iterations): "
+        "stiff fall rate 0.00028 a step, tracking 0.669; h1_isaaclab 0.0038 (bound 0.0026), "
+        "0.705"),
 )
 
 _G1_LEG = ("hip_pitch", "hip_roll", "hip_yaw", "knee", "ankle_pitch", "ankle_roll")

@@ -5,8 +5,9 @@
 # apart, sin/cos in the observation) with unitree_rl_gym's contact (+0.18) and swing-height
 # (-20, 0.08 m) rewards, and the flat-go2 velocity-tracking terms. Gains: the spec's stiff
 # servos (kp 800 legs / 400 torso and arms, Playground), not IsaacLab's (hips 150, knee 200,
-# ankle 20); see the H1 spec. Not trained yet: the budget below is a first guess, the run
-# resumes from runs/ppo/flat-h1 across sittings.
+# ankle 20): kept by the pre-registered gains pilot (checkpoints/ppo/flat-h1/README.md: fall
+# rate 0.00028 against h1_isaaclab's 0.0038 a step at 3M steps). Not trained to the budget
+# yet: the run resumes pilot-stiff/last.pt across sittings.
 defaults:
   - flat-go2
   - _self_
