@@ -55,9 +55,14 @@ class Callables:
 
     def __init__(self, t_sur: list[float], fail_on: str | None = None) -> None:
         self.t_sur, self.fail_on, self.calls = t_sur, fail_on, {"train": 0, "track": 0}
+        self.checkpoints: list[pathlib.Path] = []
 
-    def train(self, n: int, data: TrajectoryUnion, ids: torch.Tensor, iteration: int = 0):
+    def train(self, n: int, data: TrajectoryUnion, ids: torch.Tensor, iteration: int = 0,
+              checkpoint=None):
         self.calls["train"] += 1
+        self.checkpoints.append(checkpoint)
+        checkpoint.parent.mkdir(parents=True, exist_ok=True)  # as train_world_model writes
+        checkpoint.write_bytes(b"partial state")  # its state after each epoch
         rows = data.rows[torch.isin(data.rows.get("traj_id"), ids)]
         same = rows.get("traj_id")[1:] == rows.get("traj_id")[:-1]
         xu = torch.cat([rows.get("state"), rows.get("action")], -1)[:-1][same].double()
@@ -123,6 +128,10 @@ def test_algorithm_grows_n_and_d_and_stops_on_track_converge(tmp_path, initial) 
         steps, [6, 9, 12])]  # one transition fewer than rows per trajectory
     learner = _learner(tmp_path / "run", initial, cfg, Callables([0.0]))
     assert learner.converged and learner.best.iteration == 1
+    # each training was offered its own partial-state file, deleted once T(j).pt was saved
+    models = tmp_path / "run" / "models"
+    assert calls.checkpoints == [models / f"T{j}.partial.pt" for j in range(3)]
+    assert sorted(p.name for p in models.iterdir()) == ["T0.pt", "T1.pt", "T2.pt"]
     assert TrajectoryDataset.load(tmp_path / "run" / "increments").num_trajectories == 6
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pathlib
+from dataclasses import replace
 
 import pytest
 import torch
@@ -20,6 +21,7 @@ from tkoop.models import (
     as_tensordict_module,
 )
 from tkoop.objectives import DeltaMSELoss, KoopmanKStepLoss, ShiMengKStepLoss
+from tkoop.rl.checkpoint import load_checkpoint
 from tkoop.training import TrainConfig, train_world_model
 
 N_STATE, N_ACT, N_LATENT, H, B = 5, 3, 9, 4, 6
@@ -299,6 +301,71 @@ def test_training_reduces_the_loss_and_retries_a_collapse(tmp_path: pathlib.Path
     result = train_world_model(make, lambda m: Exploding(m), ds, H, cfg, progress=False)
     assert len(result.collapses) == 1 and "collapsed" in result.collapses[0]
     assert result.epochs == 10 and len(result.history) == 10  # J halved
+
+
+class _StopAfter:
+    """A logger that stops the run (as a killed process would) after epoch ``epoch``, i.e.
+    after that epoch's checkpoint was written."""
+
+    def __init__(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def log_metrics(self, metrics: dict, step: int) -> None:
+        if step == self.epoch:
+            raise KeyboardInterrupt(f"stopped after epoch {step}")
+
+
+def test_training_stopped_and_resumed_ends_bit_for_bit_like_one_run(tmp_path) -> None:
+    """A run stopped after epoch 3 of 7 and resumed from its checkpoint gives the same
+    parameters, optimiser moments and per-epoch losses as one uninterrupted run; across a
+    collapse too (the retry's state is what is resumed); settings that changed are refused."""
+    ds = _linear_dataset(tmp_path / "lin")
+    mean, std = torch.tensor(ds.meta.state_mean), torch.tensor(ds.meta.state_std)
+
+    def make():
+        return KoopmanModel(N_STATE, N_ACT, N_LATENT, hidden=16, blocks=1, state_mean=mean,
+                            state_std=std)
+
+    calls = {"n": 0}
+
+    class ExplodesOnce(KoopmanKStepLoss):  # the first attempt diverges at its 4th minibatch
+        def forward(self, td):
+            out = super().forward(td)
+            calls["n"] += 1
+            if calls["n"] == 4:
+                out["loss_linear"] = out["loss_linear"] * float("nan")
+            return out
+
+    cfg = TrainConfig(epochs=14, batch_size=16, seed=3)
+    straight = train_world_model(make, ExplodesOnce, ds, H, cfg, progress=False)
+    assert len(straight.collapses) == 1 and straight.epochs == 7
+
+    calls["n"], path = 0, tmp_path / "partial.pt"
+    with pytest.raises(KeyboardInterrupt):
+        train_world_model(make, ExplodesOnce, ds, H, cfg, progress=False, checkpoint=path,
+                          logger=_StopAfter(3))
+    saved = load_checkpoint(path)
+    assert (saved["attempt"], saved["epoch"], saved["epochs"]) == (1, 3, 7)
+    resumed = train_world_model(make, ExplodesOnce, ds, H, cfg, progress=False,
+                                checkpoint=path)
+    assert [r["loss"] for r in resumed.history] == [r["loss"] for r in straight.history]
+    assert resumed.collapses == straight.collapses and resumed.epochs == 7
+    for key, value in straight.model.state_dict().items():
+        assert torch.equal(resumed.model.state_dict()[key], value), key
+    # the finished state is kept: a call after the model was lost returns it, untrained
+    again = train_world_model(make, ExplodesOnce, ds, H, cfg, progress=False, checkpoint=path)
+    for key, value in straight.model.state_dict().items():
+        assert torch.equal(again.model.state_dict()[key], value), key
+
+    with pytest.raises(TkoopConfigError, match="other settings"):
+        train_world_model(make, KoopmanKStepLoss, ds, H, replace(cfg, lr=2e-3),
+                          progress=False, checkpoint=path)
+    with pytest.raises(TkoopConfigError, match="transitions"):
+        train_world_model(make, KoopmanKStepLoss, _linear_dataset(tmp_path / "small", num=20),
+                          H, cfg, progress=False, checkpoint=path)
+    path.write_bytes(path.read_bytes()[:100])  # truncated by a crash outside save_checkpoint
+    with pytest.raises(TkoopDataError, match="corrupt or truncated"):
+        train_world_model(make, KoopmanKStepLoss, ds, H, cfg, progress=False, checkpoint=path)
 
 
 def test_training_device_is_checked_and_followed(tmp_path) -> None:

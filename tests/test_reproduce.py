@@ -124,14 +124,18 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
 
 
 def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -> None:
-    """Killed after training T(1), after tracking T(1) and after appending D_incre(2),
-    each time before the result was saved; the resumed run equals an uninterrupted one."""
-    small = ("rows=[incremental]", "reference_rows=[]", "protocols=[0.0]")
+    """Killed inside T(0)'s training (after its first of two epochs), after training T(1),
+    after tracking T(1) and after appending D_incre(2), each time before the result was
+    saved; the resumed run equals an uninterrupted one."""
+    small = ("rows=[incremental]", "reference_rows=[]", "protocols=[0.0]", "train.epochs=2")
     reference = _run(tmp_path / "a", data_dir, *small)
     assert reference.returncode == 0, reference.stderr[-3000:]
-    for kill_at in ("train:1", "track:1", "extend:2"):
+    for kill_at in ("epoch:1", "train:1", "track:1", "extend:2"):
         killed = _run(tmp_path / "b", data_dir, *small, kill_at=kill_at)
         assert killed.returncode == -signal.SIGKILL, (kill_at, killed.stderr[-2000:])
+        if kill_at == "epoch:1":  # T(0) stopped midway, its state kept for the resume
+            partial = load_checkpoint(tmp_path / "b/runs/incremental/models/T0.partial.pt")
+            assert partial["epoch"] == 1 and partial["epochs"] == 2
     resumed = _run(tmp_path / "b", data_dir, *small)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     a = json.loads((tmp_path / "a" / "metrics.json").read_text())

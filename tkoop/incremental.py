@@ -13,9 +13,12 @@
 :class:`IncrementalLearner` runs that loop over three callables the caller supplies, so
 the loop is independent of the robot, model and controller:
 
-- ``train(n, D, traj_ids, iteration=j) -> (model, summary)``: TrainKoopman (a fresh model
-  each time, as in Algorithm 1) on the step rows ``D`` (a :class:`tkoop.data.TrajectoryUnion`);
-  ``iteration`` lets it follow a per-iteration schedule (the authors' epochs 50/40/30/30);
+- ``train(n, D, traj_ids, iteration=j, checkpoint=path) -> (model, summary)``: TrainKoopman
+  (a fresh model each time, as in Algorithm 1) on the step rows ``D`` (a
+  :class:`tkoop.data.TrajectoryUnion`); ``iteration`` lets it follow a per-iteration
+  schedule (the authors' epochs 50/40/30/30); ``checkpoint`` is a file it may keep its
+  partial state in, to resume a stopped training epoch by epoch
+  (:func:`tkoop.training.train_world_model`), deleted once ``models/T{j}.pt`` is saved;
 - ``track(model) -> dict``: :func:`tkoop.tracking.track` of the *increment* references
   (keys ``metrics``, ``data`` [N, T], ``valid`` [N, T]): its data become D_incre, its
   T_sur decides TrackConverge;
@@ -37,17 +40,16 @@ saved, and training is seeded), so a run killed at any moment ends with the same
 data and metrics as an uninterrupted one. The tests check this by SIGKILLing runs at the
 worst moments: the environment variable ``TKOOP_KILL_AT=<stage>:<iteration>`` (stage
 ``train``, ``track`` or ``extend``) makes the process kill itself right after that stage's
-work and before its result is saved.
+work and before its result is saved (:func:`tkoop.rl.checkpoint.fault_point`);
+``epoch:<e>`` kills a training after its epoch e, which resumes from ``models/T{j}.partial.pt``.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import pathlib
 import shutil
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -59,7 +61,7 @@ from torch import nn
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
 from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
-from tkoop.rl.checkpoint import load_checkpoint, save_checkpoint
+from tkoop.rl.checkpoint import fault_point, load_checkpoint, save_checkpoint
 
 
 @dataclass
@@ -117,7 +119,7 @@ class IterationRecord:
         return cls(**payload)
 
 
-TrainFn = Callable[..., tuple[nn.Module, dict]]  # (n, D, traj_ids, iteration=j)
+TrainFn = Callable[..., tuple[nn.Module, dict]]  # (n, D, traj_ids, iteration=j, checkpoint=p)
 TrackFn = Callable[[nn.Module], dict]
 EvaluateFn = Callable[[nn.Module], dict]
 
@@ -227,7 +229,7 @@ class IncrementalLearner:
                 n += j * self.cfg.latent_increment
             if j > 0 and self.cfg.data_increment:
                 increments = self._append_increment(j, increments)
-                _fault_point("extend", j)
+                fault_point("extend", j)
             record = self._iteration(j, n, increments)
             record.seconds = time.perf_counter() - start
             self.records.append(record)
@@ -262,9 +264,11 @@ class IncrementalLearner:
             payload = load_checkpoint(path)
             model, summary = self._load_model(payload), payload["summary"]
         else:
-            model, summary = self._train(n, data, ids, iteration=j)
-            _fault_point("train", j)
+            partial = path.with_name(f"T{j}.partial.pt")
+            model, summary = self._train(n, data, ids, iteration=j, checkpoint=partial)
+            fault_point("train", j)
             save_checkpoint(path, {**self._save_model(model, summary), "summary": summary})
+            partial.unlink(missing_ok=True)
         model.eval()
         record = IterationRecord(
             iteration=j, latent_dim=n, increment_steps=inc_steps,
@@ -281,7 +285,7 @@ class IncrementalLearner:
         if path.is_file():
             return load_checkpoint(path)
         out = self._track(model)
-        _fault_point("track", j)
+        fault_point("track", j)
         out = {"metrics": out["metrics"], "data": out["data"], "valid": out["valid"]}
         save_checkpoint(path, out)
         return out
@@ -368,9 +372,3 @@ def track_converge_selection(scores: list[float], patience: int = 1,
     stop = track_converge_stop(scores, patience, min_improvement)
     seen = scores if stop is None else scores[:stop + 1]
     return max(range(len(seen)), key=lambda j: (seen[j], -j))
-
-
-def _fault_point(stage: str, iteration: int) -> None:
-    """SIGKILLs this process when TKOOP_KILL_AT names this point (resume tests only)."""
-    if os.environ.get("TKOOP_KILL_AT") == f"{stage}:{iteration}":
-        os.kill(os.getpid(), signal.SIGKILL)

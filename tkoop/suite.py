@@ -17,6 +17,7 @@ stores in each :class:`~tkoop.incremental.IterationRecord` reads back as a
 from __future__ import annotations
 
 import copy
+import os
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -161,7 +162,8 @@ class SuiteRunner:
         self.state_dim, self.action_dim = meta.state_layout["dim"], meta.action_dim
 
     def train(self, latent_dim: int, data: TrajectoryUnion, traj_ids: torch.Tensor,
-              iteration: int = 0) -> tuple[nn.Module, dict]:
+              iteration: int = 0, checkpoint: str | os.PathLike | None = None
+              ) -> tuple[nn.Module, dict]:
         epochs = self.epoch_schedule[min(iteration, len(self.epoch_schedule) - 1)]
         train_cfg = replace(self.train_cfg, epochs=int(epochs))
         stats = dataset_statistics(data, traj_ids)
@@ -174,7 +176,7 @@ class SuiteRunner:
                                 seed=self.train_cfg.seed),
             lambda model: build_loss(self.method, model, cfg), data, self.tracking.horizon,
             train_cfg, traj_ids=traj_ids, log_prefix=f"{self.method} n={latent_dim}",
-            progress=self.progress)
+            progress=self.progress, checkpoint=checkpoint)
         return result.model, {"epochs": result.epochs, "collapses": result.collapses,
                               "train_seconds": result.seconds,
                               "final_loss": result.history[-1]["loss"]}

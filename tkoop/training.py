@@ -18,12 +18,24 @@ Collapse handling (Algorithm 1, "halving J while training collapses"): a minibat
 loss is not finite, or exceeds ``explode_factor`` times the first epoch's mean loss, ends
 the attempt; the model is rebuilt from scratch and trained again with half the epochs,
 up to ``max_retries`` times. Each collapse is logged and returned in ``TrainResult``.
+
+Resumable within a run (``checkpoint=path``): after every epoch the whole training state
+(the loss module with its model, Adam, the cosine schedule, the replay sampler's generator,
+torch's global generator, the history, the attempt and its epoch count) is written
+atomically to ``path``; a call with the same ``path`` continues after the last finished
+epoch and ends with the same parameters, bit for bit, as an uninterrupted run (a stop
+loses at most one epoch). A finished run leaves its last state there, so a call after the
+result was lost (killed before the caller saved the model) returns it without training;
+the caller deletes the file once the model is saved. A file written for another training
+(other dataset size, epochs, batch, learning rate or seed) is refused with an error.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import os
+import pathlib
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -35,6 +47,7 @@ from tqdm import tqdm
 
 from tkoop.data import TrajectoryDataset
 from tkoop.errors import TkoopConfigError, TkoopDataError
+from tkoop.rl.checkpoint import fault_point, load_checkpoint, save_checkpoint
 
 
 @dataclass
@@ -143,18 +156,26 @@ def train_world_model(make_model: Callable[[], nn.Module],
                       make_loss: Callable[[nn.Module], LossModule],
                       dataset: TrajectoryDataset, horizon: int, cfg: TrainConfig, *,
                       traj_ids: torch.Tensor | None = None, logger=None, log_prefix: str = "",
-                      progress: bool = True) -> TrainResult:
-    """Trains ``make_model()`` with ``make_loss(model)``; see the module doc."""
+                      progress: bool = True,
+                      checkpoint: str | os.PathLike | None = None) -> TrainResult:
+    """Trains ``make_model()`` with ``make_loss(model)``; see the module doc
+    (``checkpoint``: the file that makes the run resumable epoch by epoch)."""
     cfg.validate()
     epochs = cfg.epochs
     collapses: list[str] = []
     device = resolve_device(cfg.device)
-    for attempt in range(cfg.max_retries + 1):
+    saved = _load_partial(checkpoint, cfg, horizon)
+    first_attempt = 0
+    if saved is not None:
+        first_attempt, epochs, collapses = saved["attempt"], saved["epochs"], saved["collapses"]
+    for attempt in range(first_attempt, cfg.max_retries + 1):
         torch.manual_seed(cfg.seed + attempt)
         model = make_model().to(device)
         try:
             result = _train_once(model, make_loss(model), dataset, horizon, cfg, epochs,
-                                 traj_ids, logger, log_prefix, progress, attempt)
+                                 traj_ids, logger, log_prefix, progress, attempt,
+                                 checkpoint, collapses, saved if attempt == first_attempt
+                                 else None)
             result.collapses = collapses
             return result
         except TrainingCollapsed as exc:
@@ -167,9 +188,49 @@ def train_world_model(make_model: Callable[[], nn.Module],
                          f"the learning rate or check the dataset for outliers")
 
 
+def _fingerprint(cfg: TrainConfig, horizon: int, transitions: int | None = None) -> dict:
+    """What a partial run must share with the call that resumes it."""
+    out = {"epochs": cfg.epochs, "batch_size": cfg.batch_size, "lr": cfg.lr,
+           "seed": cfg.seed, "horizon": horizon, "replay_weighting": cfg.replay_weighting,
+           "minibatches_per_epoch": cfg.minibatches_per_epoch}
+    if transitions is not None:
+        out["transitions"] = transitions
+    return out
+
+
+def _load_partial(path, cfg: TrainConfig, horizon: int) -> dict | None:
+    if path is None or not pathlib.Path(path).is_file():
+        return None
+    saved = load_checkpoint(path)
+    if saved.get("kind") != "train_world_model":
+        raise TkoopDataError(f"{path} is not a partial training run of train_world_model; "
+                             f"delete it or pass another checkpoint path")
+    expected = _fingerprint(cfg, horizon)
+    found = {k: saved["fingerprint"].get(k) for k in expected}
+    if found != expected:
+        raise TkoopConfigError(f"{path} holds a partial training run with other settings "
+                               f"({found}, this call: {expected}); delete it to train "
+                               f"from scratch with these settings")
+    return saved
+
+
+def _save_partial(path, cfg: TrainConfig, horizon: int, transitions: int, attempt: int,
+                  epochs: int, collapses: list[str], loss_module: nn.Module, optimizer,
+                  scheduler, generator: torch.Generator, result: TrainResult,
+                  reference: float | None, seconds: float) -> None:
+    save_checkpoint(path, {
+        "kind": "train_world_model", "fingerprint": _fingerprint(cfg, horizon, transitions),
+        "attempt": attempt, "epochs": epochs, "collapses": list(collapses),
+        "epoch": len(result.history), "loss_module": loss_module.state_dict(),
+        "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
+        "generator": generator.get_state(), "torch_rng": torch.get_rng_state(),
+        "history": result.history, "reference": reference, "seconds": seconds})
+
+
 def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDataset,
                 horizon: int, cfg: TrainConfig, epochs: int, traj_ids, logger, prefix: str,
-                progress: bool, attempt: int) -> TrainResult:
+                progress: bool, attempt: int, checkpoint=None, collapses: list[str] = (),
+                saved: dict | None = None) -> TrainResult:
     device = resolve_device(cfg.device)
     rank, world = distributed_rank()
     trainer = _Objective(loss_module)
@@ -192,9 +253,23 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.lr)
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=epochs * per_epoch)
     result = TrainResult(model=model, epochs=epochs)
-    reference = None
+    reference, before = None, 0.0  # the first epoch's mean loss; seconds of earlier sittings
+    if saved is not None:
+        had = saved["fingerprint"]["transitions"]
+        if had != transitions:
+            raise TkoopConfigError(
+                f"{checkpoint} holds a partial training run on {had} transitions, this "
+                f"dataset has {transitions}; delete it to train from scratch")
+        loss_module.load_state_dict(saved["loss_module"])
+        optimizer.load_state_dict(saved["optimizer"])
+        scheduler.load_state_dict(saved["scheduler"])
+        generator.set_state(saved["generator"])
+        torch.set_rng_state(saved["torch_rng"])
+        result.history, reference, before = list(saved["history"]), saved["reference"], \
+            saved["seconds"]
     start = time.perf_counter()
-    bar = tqdm(range(epochs), desc=prefix or "train", unit="epoch", disable=not progress)
+    bar = tqdm(range(len(result.history), epochs), desc=prefix or "train", unit="epoch",
+               disable=not progress, initial=len(result.history), total=epochs)
     for epoch in bar:
         sums: dict[str, float] = {}
         for _ in range(per_epoch):
@@ -221,8 +296,13 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
         if reference is None:
             reference = row["loss"]
         result.history.append(row)
+        if checkpoint is not None and rank == 0:
+            _save_partial(checkpoint, cfg, horizon, transitions, attempt, epochs, collapses,
+                          loss_module, optimizer, scheduler, generator, result, reference,
+                          before + time.perf_counter() - start)
+            fault_point("epoch", epoch + 1)
         bar.set_postfix(loss=f"{row['loss']:.4g}")
         if logger is not None:
             logger.log_metrics({f"{prefix}/{k}": v for k, v in row.items()}, step=epoch + 1)
-    result.seconds = time.perf_counter() - start
+    result.seconds = before + time.perf_counter() - start
     return result

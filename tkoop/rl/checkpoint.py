@@ -2,12 +2,14 @@
 
 A run killed at any moment leaves either the previous checkpoint or the new one, never a
 half-written file; a truncated or foreign file is refused with :class:`TkoopDataError`.
+:func:`fault_point` lets the resume tests SIGKILL a run at a named moment.
 """
 
 from __future__ import annotations
 
 import os
 import pathlib
+import signal
 import tempfile
 from typing import Any
 
@@ -48,3 +50,11 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if not isinstance(blob, dict) or blob.get("format") != _FORMAT:
         raise TkoopDataError(f"{path} is not a tkoop checkpoint")
     return blob["payload"]
+
+
+def fault_point(stage: str, index: int) -> None:
+    """SIGKILLs this process when the environment variable ``TKOOP_KILL_AT`` is
+    ``<stage>:<index>`` (resume tests only; e.g. ``train:1`` right after T(1) was trained
+    and before it was saved, ``epoch:2`` right after the checkpoint of training epoch 2)."""
+    if os.environ.get("TKOOP_KILL_AT") == f"{stage}:{index}":
+        os.kill(os.getpid(), signal.SIGKILL)
