@@ -49,20 +49,27 @@ def _make(local: bool):
     return model  # DKRL: its inherited A and B take no gradient
 
 
-def _train(path: pathlib.Path, local: bool = False) -> tuple[list[float], dict, list[int]]:
+class _StopAfterFirstEpoch:
+    def log_metrics(self, metrics: dict, step: int) -> None:
+        raise KeyboardInterrupt("stopped after epoch 1 (its checkpoint is written)")
+
+
+def _train(path: pathlib.Path, local: bool = False, checkpoint: str | None = None,
+           logger=None) -> tuple[list[float], dict, list[int]]:
     ds = TrajectoryDataset.load(path)
     torch.set_num_threads(1)
     cfg = TrainConfig(epochs=3, batch_size=8, seed=0)
     _Counting.seen = []
     result = train_world_model(lambda: _make(local), lambda m: _Counting(m), ds, H, cfg,
-                               progress=False)
+                               progress=False, checkpoint=checkpoint, logger=logger)
     return [row["loss"] for row in result.history], result.model.state_dict(), _Counting.seen
 
 
-def _worker(rank: int, world: int, data: str, init: str, out: str, local: bool) -> None:
+def _worker(rank: int, world: int, data: str, init: str, out: str, local: bool,
+            checkpoints: tuple[str | None, ...] = (None, None)) -> None:
     dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world)
     try:
-        losses, weights, seen = _train(pathlib.Path(data), local)
+        losses, weights, seen = _train(pathlib.Path(data), local, checkpoints[rank])
         torch.save({"losses": losses, "weights": weights, "seen": seen}, f"{out}.{rank}")
     finally:
         dist.destroy_process_group()
@@ -84,3 +91,27 @@ def test_two_processes_match_one_with_the_same_global_batch(tmp_path, local) -> 
         assert got["losses"] == pytest.approx(want_losses, rel=1e-5)  # float32 sums
         for name, tensor in want_weights.items():
             torch.testing.assert_close(got["weights"][name], tensor, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.skipif(not dist.is_available(), reason="torch.distributed is not built in")
+def test_two_processes_resume_from_rank_0s_checkpoint(tmp_path) -> None:
+    """A training stopped after epoch 1 of 3 resumes on two processes from the file rank 0
+    reads (rank 1 is given a path that does not exist: it gets rank 0's state, or the two
+    would run different epochs and their collectives would not match), and ends like one
+    uninterrupted process."""
+    _dataset(tmp_path / "data")
+    want_losses, want_weights, seen = _train(tmp_path / "data")
+    partial = tmp_path / "partial.pt"
+    with pytest.raises(KeyboardInterrupt):
+        _train(tmp_path / "data", checkpoint=str(partial), logger=_StopAfterFirstEpoch())
+    os.environ.setdefault("GLOO_SOCKET_IFNAME", "lo")
+    mp.spawn(_worker, args=(2, str(tmp_path / "data"), f"file://{tmp_path / 'rendezvous'}",
+                            str(tmp_path / "out"), False,
+                            (str(partial), str(tmp_path / "missing.pt"))), nprocs=2)
+    for rank in range(2):
+        got = torch.load(tmp_path / f"out.{rank}", weights_only=False)
+        assert len(got["seen"]) == 2 * len(seen) // 3  # epochs 2 and 3 only
+        assert got["losses"] == pytest.approx(want_losses, rel=1e-5)
+        for name, tensor in want_weights.items():
+            torch.testing.assert_close(got["weights"][name], tensor, rtol=1e-4, atol=1e-6)
+    assert not (tmp_path / "missing.pt").exists()  # only rank 0 writes

@@ -360,6 +360,13 @@ def test_training_stopped_and_resumed_ends_bit_for_bit_like_one_run(tmp_path) ->
     with pytest.raises(TkoopConfigError, match="other settings"):
         train_world_model(make, KoopmanKStepLoss, ds, H, replace(cfg, lr=2e-3),
                           progress=False, checkpoint=path)
+    with pytest.raises(TkoopConfigError, match="another model"):
+        train_world_model(lambda: KoopmanModel(N_STATE, N_ACT, N_LATENT + 2, hidden=16,
+                                               blocks=1, state_mean=mean, state_std=std),
+                          KoopmanKStepLoss, ds, H, cfg, progress=False, checkpoint=path)
+    with pytest.raises(TkoopConfigError, match="other settings"):
+        train_world_model(make, KoopmanKStepLoss, ds, H, replace(cfg, max_retries=0),
+                          progress=False, checkpoint=path)
     with pytest.raises(TkoopConfigError, match="transitions"):
         train_world_model(make, KoopmanKStepLoss, _linear_dataset(tmp_path / "small", num=20),
                           H, cfg, progress=False, checkpoint=path)

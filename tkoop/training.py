@@ -23,11 +23,14 @@ Resumable within a run (``checkpoint=path``): after every epoch the whole traini
 (the loss module with its model, Adam, the cosine schedule, the replay sampler's generator,
 torch's global generator, the history, the attempt and its epoch count) is written
 atomically to ``path``; a call with the same ``path`` continues after the last finished
-epoch and ends with the same parameters, bit for bit, as an uninterrupted run (a stop
-loses at most one epoch). A finished run leaves its last state there, so a call after the
+epoch and ends with the same parameters as an uninterrupted run, bit for bit in one
+process (under DDP a resumed run's gradient buckets may sum in another order); a stop
+loses at most one epoch. A finished run leaves its last state there, so a call after the
 result was lost (killed before the caller saved the model) returns it without training;
 the caller deletes the file once the model is saved. A file written for another training
-(other dataset size, epochs, batch, learning rate or seed) is refused with an error.
+(other dataset size, model or loss parameters (names and shapes), epochs, batch, learning
+rate, seed or retry settings) is refused with an error. Under ``torchrun`` rank 0 reads
+the file and sends it to the other ranks, so all resume from the same epoch.
 """
 
 from __future__ import annotations
@@ -164,7 +167,7 @@ def train_world_model(make_model: Callable[[], nn.Module],
     epochs = cfg.epochs
     collapses: list[str] = []
     device = resolve_device(cfg.device)
-    saved = _load_partial(checkpoint, cfg, horizon)
+    saved = _load_partial_on_every_rank(checkpoint, cfg, horizon)
     first_attempt = 0
     if saved is not None:
         first_attempt, epochs, collapses = saved["attempt"], saved["epochs"], saved["collapses"]
@@ -192,10 +195,24 @@ def _fingerprint(cfg: TrainConfig, horizon: int, transitions: int | None = None)
     """What a partial run must share with the call that resumes it."""
     out = {"epochs": cfg.epochs, "batch_size": cfg.batch_size, "lr": cfg.lr,
            "seed": cfg.seed, "horizon": horizon, "replay_weighting": cfg.replay_weighting,
-           "minibatches_per_epoch": cfg.minibatches_per_epoch}
+           "minibatches_per_epoch": cfg.minibatches_per_epoch,
+           "max_retries": cfg.max_retries, "explode_factor": cfg.explode_factor}
     if transitions is not None:
         out["transitions"] = transitions
     return out
+
+
+def _load_partial_on_every_rank(path, cfg: TrainConfig, horizon: int) -> dict | None:
+    """:func:`_load_partial` on rank 0, broadcast to the others (one process: just read)."""
+    rank, world = distributed_rank()
+    saved = _load_partial(path, cfg, horizon) if rank == 0 else None
+    if world > 1 and path is not None:
+        import torch.distributed as dist
+
+        box = [saved]
+        dist.broadcast_object_list(box, src=0)
+        saved = box[0]
+    return saved
 
 
 def _load_partial(path, cfg: TrainConfig, horizon: int) -> dict | None:
@@ -260,6 +277,12 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
             raise TkoopConfigError(
                 f"{checkpoint} holds a partial training run on {had} transitions, this "
                 f"dataset has {transitions}; delete it to train from scratch")
+        shapes = {k: tuple(v.shape) for k, v in saved["loss_module"].items()}
+        if shapes != {k: tuple(v.shape) for k, v in loss_module.state_dict().items()}:
+            raise TkoopConfigError(
+                f"{checkpoint} holds a partial training run of another model or loss (other "
+                f"parameter names or shapes, e.g. another latent dimension or method); delete "
+                f"it to train this one from scratch")
         loss_module.load_state_dict(saved["loss_module"])
         optimizer.load_state_dict(saved["optimizer"])
         scheduler.load_state_dict(saved["scheduler"])
