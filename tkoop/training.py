@@ -223,7 +223,8 @@ def _load_partial(path, cfg: TrainConfig, horizon: int) -> dict | None:
         raise TkoopDataError(f"{path} is not a partial training run of train_world_model; "
                              f"delete it or pass another checkpoint path")
     expected = _fingerprint(cfg, horizon)
-    found = {k: saved["fingerprint"].get(k) for k in expected}
+    defaults = _fingerprint(TrainConfig(), horizon)  # for fields added after it was written
+    found = {k: saved["fingerprint"].get(k, defaults[k]) for k in expected}
     if found != expected:
         raise TkoopConfigError(f"{path} holds a partial training run with other settings "
                                f"({found}, this call: {expected}); delete it to train "
