@@ -147,6 +147,26 @@ def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -
     assert [c["sha256"] for c in inc_b["chunks"]] == [c["sha256"] for c in inc_a["chunks"]]
 
 
+def test_tracking_stopped_between_protocols_resumes_after_the_last_one(tmp_path,
+                                                                       data_dir) -> None:
+    """SIGKILLed right after the 1 m/s protocol of a row's tracking: the next call keeps
+    that protocol (from `<row>.partial.pt`), tracks only 2 m/s, and ends with the metrics
+    of an uninterrupted run."""
+    rows = ("rows=[dkuc]", "reference_rows=[]", "protocols=[0.0,1.0,2.0]")
+    reference = _run(tmp_path / "a", data_dir, *rows)
+    assert reference.returncode == 0, reference.stderr[-3000:]
+    killed = _run(tmp_path / "b", data_dir, *rows, kill_at="protocol:1.0")
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    partial = load_checkpoint(tmp_path / "b/runs/tracking/dkuc-T0.partial.pt")
+    assert sorted(partial["eval"]) == ["0.0", "1.0"]
+    resumed = _run(tmp_path / "b", data_dir, *rows)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert not (tmp_path / "b/runs/tracking/dkuc-T0.partial.pt").exists()
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert _strip(b) == _strip(a)
+
+
 def test_wandb_offline_run_per_method_grouped_by_suite(tmp_path, data_dir) -> None:
     run = _run(tmp_path, data_dir, "rows=[dkuc]", "reference_rows=[]", "protocols=[0.0]",
                "wandb.enabled=true", "wandb.mode=offline", "clip.enabled=true",

@@ -19,6 +19,7 @@ from tkoop.errors import TkoopConfigError
 from tkoop.methods import load_model, model_payload
 from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.rl import load_checkpoint, save_checkpoint
+from tkoop.rl.checkpoint import fault_point
 from tkoop.rl.ppo import load_walking_policy
 from tkoop.suite import ControlConfig, HeldOutEvaluation
 from tkoop.tracking import ppo_controller, replay_controller
@@ -120,9 +121,13 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
             continue
         start = time.perf_counter()
         runner, model, controller = row_tracker(cfg, suite, learners, name, j, runs)
-        out = {"eval": {}}
+        # each protocol is kept in a partial file as it ends, so a stop loses one protocol
+        partial = path.with_name(f"{key}.partial.pt")
+        out = load_checkpoint(partial) if partial.is_file() else {"eval": {}}
         record = learners[row.chain].records[j] if row.chain and not row.tuning else None
         for push in cfg.protocols:
+            if str(push) in out["eval"]:  # tracked before a stop
+                continue
             if float(push) == 0.0 and evaluation:  # the chain's own evaluation
                 out["eval"][str(push)] = evaluation.tracking
                 out["example"] = tuple(torch.tensor(x) for x in evaluation.example)
@@ -131,13 +136,16 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
             out["eval"][str(push)] = tracked["metrics"]
             if float(push) == 0.0:
                 out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
+            save_checkpoint(partial, out)
+            fault_point("protocol", push)
         if record and record.increment_tracking is not None:
             out["increment"] = record.increment_tracking
         elif track_increment_refs(cfg) == "all":
             out["increment"] = runner.track(model, suite.increment_refs, 0.0,
                                             controller)["metrics"]
-        out["seconds"] = time.perf_counter() - start
+        out["seconds"] = time.perf_counter() - start  # this sitting's
         save_checkpoint(path, out)
+        partial.unlink(missing_ok=True)
         results[name] = {**out, **common}
         increment = f", increment refs {out['increment']['T_sur']:.1f}" \
             if "increment" in out else ""
