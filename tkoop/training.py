@@ -247,7 +247,8 @@ def _save_partial(path, cfg: TrainConfig, horizon: int, transitions: int, attemp
 
 def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDataset,
                 horizon: int, cfg: TrainConfig, epochs: int, traj_ids, logger, prefix: str,
-                progress: bool, attempt: int, checkpoint=None, collapses: list[str] = (),
+                progress: bool, attempt: int, checkpoint=None,
+                collapses: tuple[str, ...] | list[str] = (),
                 saved: dict | None = None) -> TrainResult:
     device = resolve_device(cfg.device)
     rank, world = distributed_rank()

@@ -124,6 +124,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
         # each protocol is kept in a partial file as it ends, so a stop loses one protocol
         partial = path.with_name(f"{key}.partial.pt")
         out = load_checkpoint(partial) if partial.is_file() else {"eval": {}}
+        before = out.pop("seconds", 0.0)  # of the protocols tracked in earlier sittings
         record = learners[row.chain].records[j] if row.chain and not row.tuning else None
         for push in cfg.protocols:
             if str(push) in out["eval"]:  # tracked before a stop
@@ -136,14 +137,14 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
             out["eval"][str(push)] = tracked["metrics"]
             if float(push) == 0.0:
                 out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
-            save_checkpoint(partial, out)
+            save_checkpoint(partial, {**out, "seconds": before + time.perf_counter() - start})
             fault_point("protocol", push)
         if record and record.increment_tracking is not None:
             out["increment"] = record.increment_tracking
         elif track_increment_refs(cfg) == "all":
             out["increment"] = runner.track(model, suite.increment_refs, 0.0,
                                             controller)["metrics"]
-        out["seconds"] = time.perf_counter() - start  # this sitting's
+        out["seconds"] = before + time.perf_counter() - start
         save_checkpoint(path, out)
         partial.unlink(missing_ok=True)
         results[name] = {**out, **common}
