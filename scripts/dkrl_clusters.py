@@ -1,0 +1,116 @@
+"""DKRL's local operators in closed loop: one controller-side change, the same trained model.
+
+    python scripts/dkrl_clusters.py results/flat-go2/cpu/seed0 --pushes 0 1 --threads 1
+
+DKRL predicts as well as Ours' T(0) (same lift, loss, data and epochs; K = 5 GMM operators
+instead of one) yet tracks worse. This tracks the held-out references with the DKRL row's
+model twice per protocol, one change between the two:
+
+(a) ``per step`` (the reproduction's rule): every MPC solve uses the operator (A_k, B_k) of
+    the measured state's cluster, k = argmax_k p(k | x_bar_t);
+(b) ``held``: each robot keeps the cluster of its first state for the whole run.
+
+Reports T_sur [95 % interval], E_JrAE, the share of MPC solves per cluster and of D(0)'s
+training states per cluster, the mean number of cluster switches per robot under (a), and
+the T_sur of robots that never switch against those that do (correlational only). Writes
+``<run>/dkrl_clusters.md`` (``--out``) and prints it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import torch
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
+from reproduce_chains import load_reproduce_config, run_world_models, suite_of  # noqa: E402
+from reproduce_tracking import row_tracker  # noqa: E402
+
+
+class RecordedClusters:
+    """Stands in for ``model.cluster``: records each call's assignment (one call per MPC
+    step, all robots at once) and, with ``hold``, returns the first call's for every call."""
+
+    def __init__(self, assign, hold: bool) -> None:
+        self.assign, self.hold = assign, hold
+        self.steps: list[torch.Tensor] = []
+
+    def __call__(self, x_bar: torch.Tensor) -> torch.Tensor:
+        k = self.steps[0] if self.hold and self.steps else self.assign(x_bar)
+        self.steps.append(k)
+        return k
+
+    def switches(self) -> torch.Tensor:
+        """(N,) how often each robot's cluster changes between consecutive MPC steps."""
+        k = torch.stack(self.steps, 1)
+        return (k[:, 1:] != k[:, :-1]).sum(1)
+
+
+def _interval(m: dict, key: str = "T_sur") -> str:
+    lo, hi = m[f"{key}_ci"]
+    return f"{m[key]:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", help="a reproduction's out_dir with a dkrl row")
+    parser.add_argument("--config", default="flat-go2")
+    parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 1.0])
+    parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
+    parser.add_argument("--out", default="dkrl_clusters.md", help="file inside the run folder")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    run = pathlib.Path(args.run).resolve()
+    seed = json.loads((run / "metrics.json").read_text())["seed"]
+    cfg = load_reproduce_config(args.config, [f"seed={seed}", f"out_dir={run}", "rows=[dkrl]",
+                                              "reference_rows=[]", "progress=false",
+                                              f"threads={args.threads}"])
+    suite = suite_of(cfg)
+    learners = run_world_models(cfg, suite, run / "runs")  # loads the trained DKRL model
+    runner, model, _ = row_tracker(cfg, suite, learners, "dkrl", 0, run / "runs")
+    K = model.num_clusters
+    train = suite.initial.rows[torch.isin(suite.initial.rows.get("traj_id"), suite.train_ids)]
+    data_k = model.gmm.assign(model.normalizer.normalize(train.get("state")))
+    share = lambda k: "/".join(f"{(k == c).double().mean():.2f}" for c in range(K))
+    lines = [f"D(0) training states per cluster 0..{K - 1}: {share(data_k)}", "",
+             "| protocol | rule | T_sur | E_JrAE | MPC solves per cluster | switches per robot "
+             "| T_sur, robots that never switch | T_sur, robots that switch |",
+             "|---|---|---|---|---|---|---|---|"]
+    original = model.cluster
+    try:
+        for push in args.pushes:
+            for rule in ("per step", "held"):
+                recorder = RecordedClusters(original, hold=rule == "held")
+                model.cluster = recorder
+                out = runner.track(model, suite.eval_refs, push, one_batch=True)
+                m, t_sur = out["metrics"], out["per_robot"]["T_sur"].double()
+                solves = torch.stack(recorder.steps, 1)
+                cells = ["-", "-", "-"]
+                if rule == "per step":
+                    sw = recorder.switches()
+                    never, some = t_sur[sw == 0], t_sur[sw > 0]
+                    cells = [f"{sw.double().mean():.1f}",
+                             f"{never.mean():.1f} ({never.numel()} robots)" if never.numel()
+                             else "-",
+                             f"{some.mean():.1f} ({some.numel()} robots)" if some.numel()
+                             else "-"]
+                protocol = "plain" if push == 0 else f"push {push:g} m/s"
+                lines.append(f"| {protocol} | {rule} | {_interval(m)} | {m['E_JrAE']:.1f} | "
+                             f"{share(solves)} | " + " | ".join(cells) + " |")
+                print(lines[-1], flush=True)
+    finally:
+        model.cluster = original
+    text = (f"DKRL's cluster rule in closed loop on {suite.eval_refs.shape[0]} held-out "
+            f"references of {args.run} (`python scripts/dkrl_clusters.py {args.run}`); the model "
+            f"is the reproduction's DKRL T(0), only the rule that picks its operator "
+            f"changes.\n\n" + "\n".join(lines) + "\n")
+    (run / args.out).write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
