@@ -19,7 +19,6 @@ the T_sur of robots that never switch against those that do (correlational only)
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
@@ -27,7 +26,7 @@ import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import load_reproduce_config, run_world_models, suite_of  # noqa: E402
+from reproduce_chains import load_finished_run  # noqa: E402
 from reproduce_tracking import row_tracker  # noqa: E402
 
 
@@ -61,16 +60,15 @@ def main() -> None:
     parser.add_argument("--config", default="flat-go2")
     parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 1.0])
     parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
+    parser.add_argument("overrides", nargs="*", help="config overrides the run was made with "
+                        "(key=value, e.g. datasets.out_dir=... for another dataset folder)")
     parser.add_argument("--out", default="dkrl_clusters.md", help="file inside the run folder")
-    args = parser.parse_args()
+    args = parser.parse_intermixed_args()
     torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()
-    seed = json.loads((run / "metrics.json").read_text())["seed"]
-    cfg = load_reproduce_config(args.config, [f"seed={seed}", f"out_dir={run}", "rows=[dkrl]",
-                                              "reference_rows=[]", "progress=false",
-                                              f"threads={args.threads}"])
-    suite = suite_of(cfg)
-    learners = run_world_models(cfg, suite, run / "runs")  # loads the trained DKRL model
+    cfg, suite, learners = load_finished_run(
+        run, args.config, [*args.overrides, "rows=[dkrl]", "reference_rows=[]"],
+        threads=args.threads)
     runner, model, _ = row_tracker(cfg, suite, learners, "dkrl", 0, run / "runs")
     K = model.num_clusters
     train = suite.initial.rows[torch.isin(suite.initial.rows.get("traj_id"), suite.train_ids)]

@@ -14,7 +14,6 @@ share that fell before their joint failure, and survival counting falls too. Wri
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
@@ -22,12 +21,7 @@ import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import (  # noqa: E402
-    load_reproduce_config,
-    run_world_models,
-    selected_iteration,
-    suite_of,
-)
+from reproduce_chains import load_finished_run, selected_iteration  # noqa: E402
 from reproduce_rows import LABELS, ROWS  # noqa: E402
 from reproduce_tracking import row_tracker  # noqa: E402
 
@@ -40,15 +34,14 @@ def main() -> None:
                                                       "replay"])
     parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 2.0])
     parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
+    parser.add_argument("overrides", nargs="*", help="config overrides the run was made with "
+                        "(key=value, e.g. datasets.out_dir=... for another dataset folder)")
     parser.add_argument("--out", default="falls.md", help="file name inside the run folder")
-    args = parser.parse_args()
+    args = parser.parse_intermixed_args()
     torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()
-    seed = json.loads((run / "metrics.json").read_text())["seed"]
-    cfg = load_reproduce_config(args.config, [f"seed={seed}", f"out_dir={run}",
-                                              "progress=false", f"threads={args.threads}"])
-    suite = suite_of(cfg)
-    learners = run_world_models(cfg, suite, run / "runs")  # loads the trained chains
+    cfg, suite, learners = load_finished_run(run, args.config, args.overrides,
+                                              threads=args.threads)
     lines = ["| row | protocol | T_sur | fell | fell before the joint failure | "
              "T_sur counting falls |", "|---|---|---|---|---|---|"]
     for name in args.rows:

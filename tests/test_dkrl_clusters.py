@@ -6,9 +6,11 @@ from __future__ import annotations
 import importlib.util
 import pathlib
 
+import pytest
 import torch
 
 from tkoop.control.policy import KoopmanMPCPolicy
+from tkoop.errors import TkoopConfigError
 from tkoop.models import LocalKoopmanModel
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -69,3 +71,8 @@ def test_recorder_counts_switches_and_holds_the_first_cluster() -> None:
         z0, model.normalizer.normalize(ref).double(), None, None, None, None)[:, 0]
     torch.testing.assert_close(actions["held"][1].double(), direct.to(actions["held"][1].device),
                                rtol=1e-6, atol=1e-6)
+
+
+def test_a_folder_without_a_finished_run_is_refused(tmp_path) -> None:
+    with pytest.raises(TkoopConfigError, match="no metrics.json: pass a reproduction's"):
+        dkrl_clusters.load_finished_run(tmp_path, "flat-go2")

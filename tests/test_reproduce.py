@@ -121,6 +121,21 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     assert "stage_seconds" in metrics and "clip" in metrics["stage_seconds"]
     logs = list((tmp_path / "runs" / "incremental" / "logs").rglob("*.csv"))
     assert logs, "the CSV log of the incremental run is missing"
+    # scripts/dkrl_clusters.py on this run: its unchanged cluster rule (the reproduction's)
+    # gives the table's DKRL T_sur, and the held rule is a second, full-length row
+    probe = subprocess.run([sys.executable, str(ROOT / "scripts" / "dkrl_clusters.py"),
+                            str(tmp_path), "--pushes", "0", "--threads", "1",
+                            f"datasets.out_dir={data_dir}", *TINY], cwd=ROOT,
+                           capture_output=True, text=True, timeout=900)
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    probe_rows = [line for line in (tmp_path / "dkrl_clusters.md").read_text().splitlines()
+                  if line.startswith("| plain |")]
+    assert len(probe_rows) == 2
+    dkrl = rows["dkrl"]["tracking"]["0.0"]
+    ci = dkrl["T_sur_ci"]
+    assert probe_rows[0].startswith(f"| plain | per step | {dkrl['T_sur']:.1f} "
+                                    f"[{ci[0]:.1f}, {ci[1]:.1f}] |")
+    assert probe_rows[1].startswith("| plain | held |")
 
 
 def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -> None:

@@ -4,6 +4,7 @@ baselines) and the iteration each row selects."""
 
 from __future__ import annotations
 
+import json
 import pathlib
 import time
 
@@ -40,6 +41,23 @@ def suite_of(cfg: DictConfig):
                       increment_references=cfg.increment_references,
                       increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
                       eps_fail=cfg.eps_fail)
+
+
+def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
+                      threads: int = 1) -> tuple[DictConfig, object, dict]:
+    """(cfg, suite, learners) of a reproduction already run in ``run`` (its seed read from
+    ``metrics.json``), for the scripts that track its trained models again; ``overrides``
+    narrow it (e.g. ``rows=[dkrl]`` loads only that chain). Nothing is trained that the
+    run's ``runs/`` already holds."""
+    run = pathlib.Path(run).resolve()
+    if not (run / "metrics.json").is_file():
+        raise TkoopConfigError(f"{run} has no metrics.json: pass a reproduction's out_dir, "
+                               f"e.g. results/flat-go2/cpu/seed0")
+    seed = json.loads((run / "metrics.json").read_text())["seed"]
+    cfg = load_reproduce_config(config, [f"seed={seed}", f"out_dir={run}", "progress=false",
+                                         f"threads={threads}", *overrides])
+    suite = suite_of(cfg)
+    return cfg, suite, run_world_models(cfg, suite, run / "runs")
 
 
 def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -> int:
