@@ -4,9 +4,11 @@
 #
 #     bash scripts/row_queue.sh [QUEUE_FILE]     # default: scripts/queues/flat-go2-cpu.txt
 #
-# Each line of the queue file: `<seed> <out_dir> <row>[,<row>...]`. An item is done when
-# every one of its rows is in `<out_dir>/metrics.json`; a running item holds a lock
-# (`runs/queue/<seed>-<rows>.lock`), so a second copy of this script on the other core takes
+# Each line of the queue file: `<seed> <out_dir> <row>[,<row>...] [<config>]`, `<config>` a
+# reproduction config (`recipes/reproduce/config/`, default flat-go2); the reference rows
+# (replay, ppo) go to `reference_rows`, the others to `rows`. An item is done when every one
+# of its rows is in `<out_dir>/metrics.json`; a running item holds a lock
+# (`runs/queue/[<config>-]<seed>-<rows>.lock`), so a second copy of this script on the other core takes
 # the next free item and the two never run the same call. A call stopped midway resumes from
 # its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later sitting").
 # One thread per call (two copies fill two cores); logs in `runs/queue/<seed>-<rows>.log`.
@@ -29,15 +31,27 @@ print(",".join(r for r in sys.argv[2].split(",") if r not in have))
 EOF
 }
 
-while read -r seed out rows; do
+row_args() {  # "$1" (comma-separated rows) -> "rows=[...] reference_rows=[...]"
+  local learned=() reference=() all=() row
+  IFS=, read -ra all <<<"$1"
+  for row in "${all[@]}"; do
+    case "$row" in replay|ppo) reference+=("$row") ;; *) learned+=("$row") ;; esac
+  done
+  local IFS=,
+  echo "rows=[${learned[*]}] reference_rows=[${reference[*]}]"
+}
+
+while read -r seed out rows config; do
   case "$seed" in ''|'#'*) continue ;; esac
   [ -n "$(missing "$out" "$rows")" ] || continue
-  name="${seed}-${rows//,/+}"
+  name="${config:+$config-}${seed}-${rows//,/+}"
   exec 9>"runs/queue/$name.lock"
   if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
   echo "=== $(date -u +%FT%TZ) $name -> $out"
-  ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py seed="$seed" \
-      out_dir="$out" threads=1 clip.enabled=false "rows=[$rows]" 'reference_rows=[]' \
+  read -r learned reference <<<"$(row_args "$rows")"
+  ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py \
+      --config-name "${config:-flat-go2}" seed="$seed" out_dir="$out" threads=1 \
+      clip.enabled=false "$learned" "$reference" \
       hydra.run.dir="runs/hydra/queue-$name" </dev/null >"runs/queue/$name.log" 2>&1
   rc=$?
   flock -u 9

@@ -6,6 +6,7 @@ import json
 import os
 import pathlib
 import subprocess
+import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -25,19 +26,25 @@ def test_the_queue_runs_only_missing_items_in_order_and_skips_locked_ones(tmp_pa
         (folder / "metrics.json").write_text(json.dumps({"rows": {r: {} for r in rows}}))
     tag = tmp_path.name  # item names are unique per test run: the lock files live in runs/
     lines = [f"7 {done} dkuc,nndm", f"8 {partial} no_data_increment,no_dim_increment",
-             f"9 {empty} dkrl", f"6 {empty} {tag}"]
+             f"9 {empty} dkrl", f"6 {empty} {tag}", f"5 {empty} dkuc,replay,ppo flat-a1"]
     lock_dir = ROOT / "runs" / "queue"
     lock_dir.mkdir(parents=True, exist_ok=True)
     lock = lock_dir / f"6-{tag}.lock"
-    holder = subprocess.Popen(["flock", str(lock), "sleep", "60"])
-    names = ("8-no_data_increment+no_dim_increment", "9-dkrl", f"6-{tag}")
+    holder = subprocess.Popen(["flock", str(lock), "sleep", "600"])  # killed below
+    names = ("8-no_data_increment+no_dim_increment", "9-dkrl", f"6-{tag}",
+             "flat-a1-5-dkuc+replay+ppo")
     try:
-        for _ in range(100):  # until the holder has the lock
+        deadline = time.monotonic() + 60  # until the holder has the lock (a loaded machine
+        while time.monotonic() < deadline:  # may take a while to start it)
             probe = subprocess.run(["flock", "-n", str(lock), "true"], check=False)
             if probe.returncode != 0:
                 break
+            time.sleep(0.05)
+        else:
+            raise AssertionError("the lock holder did not take the lock within 60 s")
         out = _queue(tmp_path, lines)
         call = (lock_dir / f"{names[0]}.log").read_text()
+        other_suite = (lock_dir / f"{names[3]}.log").read_text()
     finally:
         holder.kill()
         holder.wait()
@@ -47,10 +54,15 @@ def test_the_queue_runs_only_missing_items_in_order_and_skips_locked_ones(tmp_pa
     assert out.returncode == 0, out.stderr[-2000:]
     ran = [line.split()[2] for line in out.stdout.splitlines() if line.startswith("=== ")
            and "->" in line]
-    assert ran == ["8-no_data_increment+no_dim_increment", "9-dkrl"]  # 7 done, 6 locked
+    # 7 done, 6 locked
+    assert ran == ["8-no_data_increment+no_dim_increment", "9-dkrl", "flat-a1-5-dkuc+replay+ppo"]
     assert f"skip 6-{tag}: running elsewhere" in out.stdout
-    assert f"seed=8 out_dir={partial}" in call and "rows=[no_data_increment,no_dim_increment]" \
-        in call and "threads=1" in call
+    assert f"--config-name flat-go2 seed=8 out_dir={partial}" in call
+    assert "rows=[no_data_increment,no_dim_increment] reference_rows=[]" in call
+    assert "threads=1" in call
+    # another suite's config, and the reference rows routed to reference_rows
+    assert f"--config-name flat-a1 seed=5 out_dir={empty}" in other_suite
+    assert "rows=[dkuc] reference_rows=[replay,ppo]" in other_suite
 
 
 def test_a_missing_queue_file_is_refused(tmp_path) -> None:
