@@ -34,20 +34,21 @@ def main() -> None:
                                                       "replay"])
     parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 2.0])
     parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
-    parser.add_argument("overrides", nargs="*", help="config overrides the run was made with "
-                        "(key=value, e.g. datasets.out_dir=... for another dataset folder)")
+    parser.add_argument("overrides", nargs="*",
+                        help="the settings the run was made with beyond the config (key=value, "
+                        "e.g. 'train.epochs=[24,19,14]'); put them before the list options")
     parser.add_argument("--out", default="falls.md", help="file name inside the run folder")
     args = parser.parse_intermixed_args()
     torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()
-    cfg, suite, learners = load_finished_run(run, args.config, args.overrides,
+    cfg, suite, learners, runs = load_finished_run(run, args.config, args.overrides,
                                               threads=args.threads)
     lines = ["| row | protocol | T_sur | fell | fell before the joint failure | "
              "T_sur counting falls |", "|---|---|---|---|---|---|"]
     for name in args.rows:
         row = ROWS[name]
         j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
-        runner, model, controller = row_tracker(cfg, suite, learners, name, j, run / "runs")
+        runner, model, controller = row_tracker(cfg, suite, learners, name, j, runs)
         for push in args.pushes:
             m = runner.track(model, suite.eval_refs, push, controller)["metrics"]
             ci, fci = m["T_sur_ci"], m["T_sur_or_fall_ci"]

@@ -8,10 +8,11 @@
 # reproduction config (`recipes/reproduce/config/`, default flat-go2); the reference rows
 # (replay, ppo) go to `reference_rows`, the others to `rows`. An item is done when every one
 # of its rows is in `<out_dir>/metrics.json`; a running item holds a lock
-# (`runs/queue/[<config>-]<seed>-<rows>.lock`), so a second copy of this script on the other core takes
-# the next free item and the two never run the same call. A call stopped midway resumes from
-# its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later sitting").
-# One thread per call (two copies fill two cores); logs in `runs/queue/<seed>-<rows>.log`.
+# (`runs/queue/[<config>-]<seed>-<rows>.lock`), so a second copy of this script on the other
+# core takes the next free item and the two never run the same call. A call stopped midway
+# resumes from its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later
+# sitting"). One thread per call (two copies fill two cores); logs beside the locks
+# (`runs/queue/[<config>-]<seed>-<rows>.log`).
 # TKOOP_QUEUE_DRY_RUN=1: write each call to its log instead of running it.
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

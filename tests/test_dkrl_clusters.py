@@ -57,6 +57,10 @@ def test_recorder_counts_switches_and_holds_the_first_cluster() -> None:
     assert [k.item() for k in per_step.steps] == [cluster_of[0], cluster_of[1],
                                                   cluster_of[1], cluster_of[0]]
     assert per_step.switches().tolist() == [2]
+    # only the steps before the failure: T_sur 2 keeps the change 0 -> 1, T_sur 0 none
+    assert per_step.switches(torch.tensor([2])).tolist() == [1]
+    assert per_step.switches(torch.tensor([4])).tolist() == [2]
+    assert per_step.switches(torch.tensor([0])).tolist() == [0]
     assert [k.item() for k in held.steps] == [cluster_of[0]] * 4
     assert held.switches().tolist() == [0]
     # held: the high states are solved with the low state's operator, so the actions differ

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import signal
 import subprocess
 import time
 
@@ -30,7 +31,8 @@ def test_the_queue_runs_only_missing_items_in_order_and_skips_locked_ones(tmp_pa
     lock_dir = ROOT / "runs" / "queue"
     lock_dir.mkdir(parents=True, exist_ok=True)
     lock = lock_dir / f"6-{tag}.lock"
-    holder = subprocess.Popen(["flock", str(lock), "sleep", "600"])  # killed below
+    # flock and its sleep in a session of their own, killed together below
+    holder = subprocess.Popen(["flock", str(lock), "sleep", "600"], start_new_session=True)
     names = ("8-no_data_increment+no_dim_increment", "9-dkrl", f"6-{tag}",
              "flat-a1-5-dkuc+replay+ppo")
     try:
@@ -46,7 +48,7 @@ def test_the_queue_runs_only_missing_items_in_order_and_skips_locked_ones(tmp_pa
         call = (lock_dir / f"{names[0]}.log").read_text()
         other_suite = (lock_dir / f"{names[3]}.log").read_text()
     finally:
-        holder.kill()
+        os.killpg(holder.pid, signal.SIGKILL)
         holder.wait()
         for name in names:
             for suffix in (".lock", ".log"):

@@ -44,11 +44,14 @@ def suite_of(cfg: DictConfig):
 
 
 def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
-                      threads: int = 1) -> tuple[DictConfig, object, dict]:
-    """(cfg, suite, learners) of a reproduction already run in ``run`` (its seed read from
-    ``metrics.json``), for the scripts that track its trained models again; ``overrides``
-    narrow it (e.g. ``rows=[dkrl]`` loads only that chain). Nothing is trained that the
-    run's ``runs/`` already holds."""
+                      threads: int = 1) -> tuple[DictConfig, object, dict, pathlib.Path]:
+    """(cfg, suite, learners, runs) of a reproduction already run in ``run`` (its seed read
+    from ``metrics.json``), for the scripts that track its trained models again;
+    ``overrides`` are the settings the run was made with beyond the config's (and narrow it:
+    ``rows=[dkrl]`` loads only that chain). Refused, before any work, when the settings
+    differ from the run's or a model the rows read is missing: nothing is trained here."""
+    from reproduce_settings import differences, earlier_rows, result_settings
+
     run = pathlib.Path(run).resolve()
     if not (run / "metrics.json").is_file():
         raise TkoopConfigError(f"{run} has no metrics.json: pass a reproduction's out_dir, "
@@ -56,8 +59,29 @@ def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
     seed = json.loads((run / "metrics.json").read_text())["seed"]
     cfg = load_reproduce_config(config, [f"seed={seed}", f"out_dir={run}", "progress=false",
                                          f"threads={threads}", *overrides])
+    runs = pathlib.Path(cfg.runs_dir).resolve() if cfg.get("runs_dir") else run / "runs"
+    earlier_rows(run, runs, cfg)  # refuses a metrics.json made with other settings
+    saved = runs / "settings.json"
+    changed = differences(json.loads(saved.read_text()), result_settings(cfg)) \
+        if saved.is_file() else []
+    if changed:
+        raise TkoopConfigError(f"{runs} was made with other settings ({', '.join(changed)} "
+                               f"differ): pass the run's own settings as overrides")
+    needed = chains_needed(cfg)
+    if any(CHAINS[c].iterate for c in needed) and "incremental" not in needed:
+        needed = ["incremental", *needed]  # the ablations' T(0)
+    for name in needed:
+        state = runs / name / "state.json"
+        records = json.loads(state.read_text())["records"] if state.is_file() else []
+        missing = [f"T{r['iteration']}.pt" for r in records
+                   if not (runs / name / "models" / f"T{r['iteration']}.pt").is_file()]
+        if not records or missing:
+            raise TkoopConfigError(
+                f"{runs / name} lacks trained models ({', '.join(missing) or 'state.json'}):"
+                f" this tracks a finished run's models and trains none; run the reproduction "
+                f"of these rows into {run} first (they are retrained there)")
     suite = suite_of(cfg)
-    return cfg, suite, run_world_models(cfg, suite, run / "runs")
+    return cfg, suite, run_world_models(cfg, suite, runs, log=False), runs
 
 
 def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -> int:
