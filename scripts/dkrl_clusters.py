@@ -21,7 +21,6 @@ and switches count the steps before each robot's failure only. Writes
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 
@@ -29,7 +28,7 @@ import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import load_finished_run  # noqa: E402
+from reproduce_chains import finished_run_parser, load_finished_run  # noqa: E402
 from reproduce_tracking import row_tracker  # noqa: E402
 
 
@@ -72,15 +71,7 @@ def _interval(m: dict, key: str = "T_sur") -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run", help="a reproduction's out_dir with a dkrl row")
-    parser.add_argument("--config", default="flat-go2")
-    parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 1.0])
-    parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
-    parser.add_argument("overrides", nargs="*",
-                        help="the settings the run was made with beyond the config (key=value, "
-                        "e.g. 'train.epochs=[24,19,14]'); put them before the list options")
-    parser.add_argument("--out", default="dkrl_clusters.md", help="file inside the run folder")
+    parser = finished_run_parser(__doc__, pushes=[0.0, 1.0], out="dkrl_clusters.md")
     args = parser.parse_intermixed_args()
     torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()

@@ -13,7 +13,6 @@ share that fell before their joint failure, and survival counting falls too. Wri
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 
@@ -21,23 +20,19 @@ import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import load_finished_run, selected_iteration  # noqa: E402
+from reproduce_chains import (  # noqa: E402
+    finished_run_parser,
+    load_finished_run,
+    selected_iteration,
+)
 from reproduce_rows import LABELS, ROWS  # noqa: E402
 from reproduce_tracking import row_tracker  # noqa: E402
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("run", help="a reproduction's out_dir, e.g. results/flat-go2/cpu/seed0")
-    parser.add_argument("--config", default="flat-go2")
+    parser = finished_run_parser(__doc__, pushes=[0.0, 2.0], out="falls.md")
     parser.add_argument("--rows", nargs="+", default=["incremental", "incremental_t0", "dkuc",
                                                       "replay"])
-    parser.add_argument("--pushes", nargs="+", type=float, default=[0.0, 2.0])
-    parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
-    parser.add_argument("overrides", nargs="*",
-                        help="the settings the run was made with beyond the config (key=value, "
-                        "e.g. 'train.epochs=[24,19,14]'); put them before the list options")
-    parser.add_argument("--out", default="falls.md", help="file name inside the run folder")
     args = parser.parse_intermixed_args()
     torch.set_num_threads(args.threads)
     run = pathlib.Path(args.run).resolve()

@@ -4,6 +4,7 @@ baselines) and the iteration each row selects."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import pathlib
 import time
@@ -41,6 +42,22 @@ def suite_of(cfg: DictConfig):
                       increment_references=cfg.increment_references,
                       increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
                       eps_fail=cfg.eps_fail)
+
+
+def finished_run_parser(doc: str, pushes: list[float], out: str) -> argparse.ArgumentParser:
+    """The command line of a script that tracks a finished run's models again (see
+    :func:`load_finished_run`): the run, its config and overrides, the push sizes, threads
+    and the output file inside the run folder."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("run", help="a reproduction's out_dir, e.g. results/flat-go2/cpu/seed0")
+    parser.add_argument("--config", default="flat-go2")
+    parser.add_argument("--pushes", nargs="+", type=float, default=pushes)
+    parser.add_argument("--threads", type=int, default=2, help="1 beside another heavy job")
+    parser.add_argument("overrides", nargs="*",
+                        help="the settings the run was made with beyond the config (key=value, "
+                        "e.g. 'train.epochs=[24,19,14]'); put them before the list options")
+    parser.add_argument("--out", default=out, help="file name inside the run folder")
+    return parser
 
 
 def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
