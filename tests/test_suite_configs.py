@@ -41,7 +41,12 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     assert cfg.policy == data.policy == policy and cfg.suite == data.suite == suite
     ppo = _compose("ppo", suite)
     assert ppo.checkpoint.dir == f"runs/ppo/{suite}"
-    assert (ppo.env.robot, ppo.env.terrain) == (robot, terrain)
+    # the paper's robot, or the same robot under IsaacLab's gains where the gains pilots
+    # chose them (docs/recipes/ppo.md, "Which PD gains")
+    assert ppo.env.robot in (robot, f"{robot}_isaaclab") and ppo.env.terrain == terrain
+    trained = get_robot_spec(ppo.env.robot)  # the datasets and tracking take its robot
+    assert trained.failure_threshold(terrain) == eps_fail and trained.horizon == horizon
+    assert trained.state_layout.dim == state_dim
     if robot in ("h1", "g1"):  # legs-only actor with a gait clock (tkoop.envs.gait)
         assert ppo.env.gait.period_s == 0.8 and ppo.policy.controlled_joints is not None
     assert cfg.datasets.config_name == suite

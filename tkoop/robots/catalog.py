@@ -185,7 +185,10 @@ G1_ISAACLAB = G1.with_gains(
      r".*_(shoulder_.*|elbow|wrist_roll)_joint": (40.0, 10.0)},
     source="gains: IsaacLab G1_CFG (the 37-DoF G1: hip yaw/roll 150, hip pitch/knee/torso 200, "
            "kd 5; feet 20, kd 2; arms 40, kd 10; its torso gains on the 23-DoF waist yaw); "
-           "pose: unitree_rl_mjlab G1-23 default; torque limits: Menagerie actuatorfrcrange",
+           "pose: unitree_rl_mjlab G1-23 default; torque limits: Menagerie actuatorfrcrange. "
+           "Flat-G1's gains, by the pre-registered 3M-step pilots (checkpoints/ppo/flat-g1): "
+           "fall rate 0.00074 a step against the stiff g1's 0.0064, tracking 0.755 against "
+           "0.659",
     display_name="Unitree G1 (23 DoF, IsaacLab gains)", stands_on_pd=False)
 
 ROBOTS: dict[str, RobotSpec] = {

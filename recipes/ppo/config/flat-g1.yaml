@@ -3,10 +3,11 @@
 # the 12 leg joints (waist and arms held by the PD at q0; the applied 23-joint target
 # vector is what the datasets record), a gait clock (period 0.8 s, legs half a period
 # apart, sin/cos in the observation) with unitree_rl_gym's contact (+0.18) and swing-height
-# (-20, 0.08 m) rewards, and the flat-go2 velocity-tracking terms. Gains: the spec's stiff
-# servos (kp 500, Menagerie), not IsaacLab's (hips 100, knee 150, ankle 40);
-# see the G1 spec. Not trained yet: the budget below is a first guess, the run
-# resumes from runs/ppo/flat-g1 across sittings.
+# (-20, 0.08 m) rewards, and the flat-go2 velocity-tracking terms. Gains: IsaacLab's G1_CFG
+# (spec g1_isaaclab: hip yaw/roll 150, hip pitch/knee/waist 200, ankle 20, arms 40), taken
+# by the pre-registered gains pilots (checkpoints/ppo/flat-g1/README.md: at 3M steps fall
+# rate 0.00074 a step against the stiff g1's 0.0064, tracking 0.755 against 0.659). Not
+# trained to the budget yet: the run resumes pilot-isaaclab/last.pt across sittings.
 defaults:
   - flat-go2
   - _self_
@@ -15,7 +16,7 @@ env:
     start: 0.3                 # +-0.3 m/s forward, +-0.15 sideways at first, +10 % of the
     step: 0.1                  # final range after each iteration that tracks above 0.8
     threshold: 0.8
-  robot: g1
+  robot: g1_isaaclab           # the gains pilots' choice (the stiff spec: g1)
   gait:
     period_s: 0.8
     offset: 0.5
