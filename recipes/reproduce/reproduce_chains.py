@@ -67,7 +67,7 @@ def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
     ``overrides`` are the settings the run was made with beyond the config's (and narrow it:
     ``rows=[dkrl]`` loads only that chain). Refused, before any work, when the settings
     differ from the run's or a model the rows read is missing: nothing is trained here."""
-    from reproduce_settings import differences, earlier_rows, result_settings
+    from reproduce_settings import check_settings, earlier_rows
 
     run = pathlib.Path(run).resolve()
     if not (run / "metrics.json").is_file():
@@ -78,12 +78,7 @@ def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
                                          f"threads={threads}", *overrides])
     runs = pathlib.Path(cfg.runs_dir).resolve() if cfg.get("runs_dir") else run / "runs"
     earlier_rows(run, runs, cfg)  # refuses a metrics.json made with other settings
-    saved = runs / "settings.json"
-    changed = differences(json.loads(saved.read_text()), result_settings(cfg)) \
-        if saved.is_file() else []
-    if changed:
-        raise TkoopConfigError(f"{runs} was made with other settings ({', '.join(changed)} "
-                               f"differ): pass the run's own settings as overrides")
+    check_settings(cfg, runs, write=False)  # and a runs/ made with other settings
     needed = chains_needed(cfg)
     if any(CHAINS[c].iterate for c in needed) and "incremental" not in needed:
         needed = ["incremental", *needed]  # the ablations' T(0)

@@ -62,10 +62,10 @@ def differences(saved: dict, settings: dict) -> list[str]:
     return changed
 
 
-def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
+def check_settings(cfg: DictConfig, runs: pathlib.Path, write: bool = True) -> None:
     """Refuses to resume ``runs`` with settings that would change its results (a new model
     size or epoch count would otherwise silently reuse the old checkpoints); adding rows
-    is allowed."""
+    is allowed. ``write`` false: check only (a reader of a finished run)."""
     settings = result_settings(cfg)
     path = runs / "settings.json"
     if path.is_file():
@@ -74,7 +74,8 @@ def check_settings(cfg: DictConfig, runs: pathlib.Path) -> None:
             raise TkoopConfigError(
                 f"{runs} was made with other settings ({', '.join(changed)} differ); choose "
                 f"another out_dir, or delete {runs} to start over")
-    write_json_atomic(path, settings)
+    if write:
+        write_json_atomic(path, settings)
 
 
 def earlier_rows(out: pathlib.Path, runs: pathlib.Path, cfg: DictConfig) -> dict:
