@@ -71,3 +71,34 @@ def test_a_missing_queue_file_is_refused(tmp_path) -> None:
     out = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(tmp_path / "none")],
                          cwd=ROOT, capture_output=True, text=True, timeout=60, check=False)
     assert out.returncode == 2 and "no queue file" in out.stderr
+
+
+def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> None:
+    """A typo in a queue file would stop a sitting's queue hours in; check each item here:
+    an integer seed, a reproduction config that exists, rows the reproduction knows, and the
+    out_dir that config's suite writes for that seed (``results/<suite>/cpu/seed<seed>``)."""
+    import sys
+
+    import yaml
+
+    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
+    from reproduce_rows import ROWS
+
+    configs = ROOT / "recipes" / "reproduce" / "config"
+    files = sorted((ROOT / "scripts" / "queues").glob("*.txt"))
+    assert files, "no queue files committed"
+    items = 0
+    for path in files:
+        for number, line in enumerate(path.read_text().splitlines(), 1):
+            if not line.strip() or line.lstrip().startswith("#"):
+                continue
+            where = f"{path.name}:{number}"
+            seed, out_dir, rows, *rest = line.split()
+            config = rest[0] if rest else "flat-go2"
+            assert seed.isdigit(), where
+            assert (configs / f"{config}.yaml").exists(), where
+            suite = yaml.safe_load((configs / f"{config}.yaml").read_text()).get("suite")
+            assert out_dir == f"results/{suite}/cpu/seed{seed}", where
+            assert set(rows.split(",")) <= set(ROWS), where
+            items += 1
+    assert items > 0
