@@ -225,3 +225,20 @@ def test_critic_warm_up_leaves_the_fine_tuned_actor_in_place(tmp_path: pathlib.P
         torch.testing.assert_close(a, b, rtol=0, atol=0, msg=name)
     history = _history(run_dir)
     assert [float(r["lr"]) for r in history] == [1e-3, 1e-3]
+
+
+def test_the_committed_go2_policy_stands_still_under_a_zero_command() -> None:
+    """``evaluate.py --standing``: every command zero, no heading controller; the committed
+    Flat-Go2 policy keeps every robot up and drifts by less than 0.1 m/s (the humanoids'
+    standing check of issue 12 runs the same command on their policies)."""
+    sys.path.insert(0, str(ROOT / "recipes" / "ppo"))
+    from evaluate import main as evaluate
+
+    walking = evaluate(["--num-envs", "8", "--steps", "5"])
+    assert walking["standing"] is False and walking["command_speed"] > 0.2, walking
+    result = evaluate(["--standing", "--num-envs", "8", "--steps", "100"])
+    assert result["standing"] is True and result["robots"] == 8
+    assert result["command_speed"] == 0.0
+    assert result["survival_rate"] == 1.0
+    assert result["vx_mae"] < 0.1 and result["vy_mae"] < 0.1, result
+    assert result["yaw_rate_mae"] < 0.1, result

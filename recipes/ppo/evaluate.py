@@ -2,9 +2,12 @@
 
     python recipes/ppo/evaluate.py                       # the committed Flat-Go2 policy
     python recipes/ppo/evaluate.py --checkpoint runs/ppo/flat-go2/policy.pt --num-envs 256
+    python recipes/ppo/evaluate.py --checkpoint checkpoints/ppo/flat-h1/policy.pt --standing
 
 Prints one JSON line last: survival_rate (robots that never fall), vx_mae, vy_mae
 [m/s] and yaw_rate_mae [rad/s] between command and measured base-frame velocity.
+``--standing``: every command zero and no heading controller, so the errors are the drift of
+a robot asked to stand (the humanoids stand under their policy, not on the PD alone).
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=12345, help="commands and start states")
     parser.add_argument("--terrain", choices=("flat", "rough"), default=None,
                         help="ground to evaluate on (default: the one the policy trained on)")
+    parser.add_argument("--standing", action="store_true",
+                        help="zero command for every robot (v = 0, yaw rate = 0)")
     args = parser.parse_args(argv)
     torch.set_num_threads(2)
     actor, blob = load_walking_policy(args.checkpoint)
@@ -36,13 +41,16 @@ def main(argv: list[str] | None = None) -> dict:
     env_cfg["max_episode_steps"] = args.steps + 1  # no time-out inside the evaluation
     if args.terrain is not None:
         env_cfg["terrain"] = args.terrain
+    if args.standing:
+        env_cfg["command"] = {**dict(env_cfg.get("command", {})), "standing_fraction": 1.0,
+                              "heading_command": False}
     env = make_env(env_cfg, num_envs=args.num_envs, seed=args.seed, resample_interval_s=None)
     result = evaluate_walking(actor, env, steps=args.steps, seed=args.seed)
     env.close()
     path = pathlib.Path(args.checkpoint).resolve()
     shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
     result.update(checkpoint=str(shown), frames=blob.get("frames"), robot=env_cfg["robot"],
-                  terrain=env_cfg.get("terrain", "flat"))
+                  terrain=env_cfg.get("terrain", "flat"), standing=args.standing)
     print(json.dumps(result))
     return result
 

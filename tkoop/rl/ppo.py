@@ -102,12 +102,13 @@ def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500
 
     Returns the survival rate (share of robots that never fall) and, over the robot-steps
     before any fall, the mean absolute errors between commanded and measured base-frame
-    x- and y-velocity [m/s] and yaw rate [rad/s].
+    x- and y-velocity [m/s] and yaw rate [rad/s], and the mean commanded planar speed
+    ``command_speed`` = mean ||(v_x, v_y)|| [m/s] (0 when every robot is asked to stand).
     """
     env.set_seed(seed)
     td = env.reset()
     alive = torch.ones(env.num_envs, dtype=torch.bool)
-    err = {"vx": 0.0, "vy": 0.0, "yaw": 0.0}
+    err = {"vx": 0.0, "vy": 0.0, "yaw": 0.0, "speed": 0.0}
     count = 0
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
@@ -118,12 +119,13 @@ def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500
             err["vx"] += float((cmd[alive, 0] - obs[alive, 0]).abs().sum())
             err["vy"] += float((cmd[alive, 1] - obs[alive, 1]).abs().sum())
             err["yaw"] += float((cmd[alive, 2] - obs[alive, 5]).abs().sum())
+            err["speed"] += float(cmd[alive, :2].norm(dim=-1).sum())
             count += n
             td = TensorDict(observation=td["observation"], batch_size=td.batch_size)
     count = max(count, 1)
     return {"survival_rate": float(alive.float().mean()), "vx_mae": err["vx"] / count,
             "vy_mae": err["vy"] / count, "yaw_rate_mae": err["yaw"] / count,
-            "robots": env.num_envs, "steps": steps}
+            "command_speed": err["speed"] / count, "robots": env.num_envs, "steps": steps}
 
 
 def nan_guard(values: Mapping[str, torch.Tensor], iteration: int) -> None:
