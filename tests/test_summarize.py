@@ -51,6 +51,27 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
         summarize_suites(tmp_path / "empty")
 
 
+def test_targets_name_ours_distance_and_each_reversed_pair(tmp_path) -> None:
+    """Flat-A1 (paper, Table 7: Ours 191.37 > DKUC 176.96 > DKRL 161.59 > DKAC 10.89 >
+    NNDM 3.83). Ours at 182.0 / 180.0 is 181.0 on average, 0.4 short of 191.37 - 10; DKRL
+    above DKUC in both seeds (intervals [t - 2, t + 1]: apart in seed 0 only, where the gap
+    is 5), NNDM above DKAC in seed 1 only (and not on average)."""
+    seeds = [{"incremental": 182.0, "dkuc": 150.0, "dkrl": 155.0, "dkac": 60.0, "nndm": 50.0},
+             {"incremental": 180.0, "dkuc": 150.0, "dkrl": 152.0, "dkac": 40.0, "nndm": 45.0}]
+    for seed, t_sur in enumerate(seeds):
+        _write(tmp_path, "flat-a1", seed, t_sur)
+    text = summarize(tmp_path / "flat-a1" / "cpu")
+    assert "181.0 against 191.4: **not met, 0.4 steps short of 181.4**" in text
+    assert "Table 7): Ours 191.4 > DKUC 177.0 > DKRL 161.6 > DKAC 10.9 > NNDM 3.8" in text
+    assert "here: Ours 181.0 > DKRL 153.5 > DKUC 150.0 > DKAC 50.0 > NNDM 47.5" in text
+    assert "Pairs in the paper's order: 9 of 10." in text
+    assert ("**reversed**: DKUC 150.0 <= DKRL 153.5 (paper 177.0 > 161.6), in 2 of 2 seeds, "
+            "intervals apart in 1.") in text
+    assert "DKAC 50.0 <= NNDM" not in text  # reversed in seed 1 only, not on average
+    _write(tmp_path, "flat-go2", 0, {"incremental": 176.0})
+    assert "176.0 against 185.6: **met**" in summarize(tmp_path / "flat-go2" / "cpu")
+
+
 def test_typed_paper_values_give_the_papers_table_1_averages() -> None:
     """Tables 6-12 as typed here average to the paper's Table 1 row for Ours over the seven
     suites (T_sur 183.5, E_JrPE 0.0316), which catches a mistyped or swapped suite."""

@@ -6,8 +6,9 @@
 Writes ``<folder>/summary.md`` and ``summary.csv``: per row and protocol, T_sur and E_JrPE /
 E_JrAE of each seed (with that seed's 95 % bootstrap interval over references), their mean
 and standard deviation over seeds, and the paper's value (Table 8 for Flat-Go2, plain
-protocol; Table 2 averages Flat-Go2 and Flat-G1); and Table 2 at equal iteration counts
-(held-out T_sur of every chain at every iteration).
+protocol; Table 2 averages Flat-Go2 and Flat-G1); the suites' targets checked (Ours within
+10 steps of the paper's T_sur, the paper's order of the methods); and Table 2 at equal
+iteration counts (held-out T_sur of every chain at every iteration).
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ METHODS = {"incremental": "Ours", "dkrl": "DKRL", "dkuc": "DKUC", "dkac": "DKAC"
 # Table 2 (average of Flat-Go2 and Flat-G1): T_sur
 PAPER_TABLE2 = {"incremental_all": 187.8470, "no_dim_increment": 101.1310,
                 "no_data_increment": 52.5400}
+TABLES = {"flat-anymal-d": 6, "flat-a1": 7, "flat-go2": 8, "rough-go2": 9, "flat-h1": 10,
+          "flat-g1": 11, "rough-g1": 12}
+WITHIN = 10.0  # the suites' target: Ours' T_sur within 10 steps of the paper's, or above
 PROTOCOLS = {"0.0": "plain", "0.5": "push 0.5", "1.0": "push 1.0", "2.0": "push 2.0"}
 
 
@@ -57,6 +61,42 @@ def _mean_sd(values: list[float]) -> str:
     if len(values) == 1:
         return f"{values[0]:.1f}"
     return f"{statistics.mean(values):.1f} ± {statistics.stdev(values):.1f}"
+
+
+def targets(suite: str, runs: dict[int, dict]) -> list[str]:
+    """The suites' targets, checked (plain protocol): Ours' mean T_sur over seeds within
+    ``WITHIN`` steps of the paper's or above, and every pair of methods in the paper's
+    order (Tables 6-12), with the seeds where a pair is reversed and, of those, where the two
+    95 % intervals do not overlap."""
+    paper = PAPER.get(suite, {})
+    plain = {m: {s: r["rows"][m]["tracking"]["0.0"] for s, r in runs.items() if m in r["rows"]}
+             for m in METHODS}
+    plain = {m: v for m, v in plain.items() if v and m in paper}
+    if "incremental" not in plain:
+        return []
+    mean = {m: statistics.mean(x["T_sur"] for x in v.values()) for m, v in plain.items()}
+    ours, goal = mean["incremental"], paper["incremental"][2]
+    verdict = ("met" if ours >= goal - WITHIN else
+               f"not met, {goal - WITHIN - ours:.1f} steps short of {goal - WITHIN:.1f}")
+    md = ["", f"## Targets (plain protocol, mean over seeds {', '.join(map(str, sorted(runs)))})",
+          "", f"- Ours within {WITHIN:.0f} steps of the paper's T_sur or above: {ours:.1f} "
+          f"against {goal:.1f}: **{verdict}**."]
+    order = sorted(plain, key=lambda m: -paper[m][2])
+    shown = lambda ms, v: " > ".join(f"{METHODS[m]} {v[m]:.1f}" for m in ms)
+    md.append(f"- The paper's order (Table {TABLES.get(suite, '?')}): "
+              f"{shown(order, {m: paper[m][2] for m in order})}; here: "
+              f"{shown(sorted(plain, key=lambda m: -mean[m]), mean)}.")
+    pairs = [(a, b) for i, a in enumerate(order) for b in order[i + 1:]]
+    reversed_ = [(a, b) for a, b in pairs if mean[a] <= mean[b]]
+    md.append(f"- Pairs in the paper's order: {len(pairs) - len(reversed_)} of {len(pairs)}.")
+    for a, b in reversed_:
+        seeds = [s for s in plain[a] if s in plain[b]]
+        flipped = [s for s in seeds if plain[a][s]["T_sur"] <= plain[b][s]["T_sur"]]
+        apart = [s for s in flipped if plain[a][s]["T_sur_ci"][1] < plain[b][s]["T_sur_ci"][0]]
+        md.append(f"  - **reversed**: {METHODS[a]} {mean[a]:.1f} <= {METHODS[b]} {mean[b]:.1f} "
+                  f"(paper {paper[a][2]:.1f} > {paper[b][2]:.1f}), in {len(flipped)} of "
+                  f"{len(seeds)} seeds, intervals apart in {len(apart)}.")
+    return md
 
 
 def summarize(folder: pathlib.Path) -> str:
@@ -100,6 +140,7 @@ def summarize(folder: pathlib.Path) -> str:
     md += ["| " + " | ".join(line) + " |" for line in lines]
     with open(folder / "summary.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *lines])
+    md += targets(suite, runs)
     md += ["", "## Table 2 at equal iteration counts (held-out references, plain protocol)", "",
            f"T_sur of each chain's T(j), seeds {' / '.join(map(str, seeds))} (- where a seed "
            "has no such iteration yet); the paper's Table 2 (average of Flat-Go2 and "
