@@ -349,16 +349,14 @@ def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> 
 
 def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     """Rough-Go2's configs (n(0) 535 shrunk, l_D(0), eps_fail 0.12) through every stage on
-    the seeded rough ground. Its own walking policy is not trained yet: the flat Go2 policy
-    walks the rough ground (datasets ``terrain=rough``)."""
+    the seeded rough ground, with its own committed walking policy (the config's)."""
     data = tmp_path / "data"
     overrides = ('datasets.overrides=["terrain=rough","initial.num_trajectories=32",'
                  '"initial.num_envs=32","initial.length=40","references.num_trajectories=8",'
                  '"references.num_envs=8","references.length=120"]')
     tiny = [o for o in TINY if not o.startswith("datasets.overrides")]
-    run = _run(tmp_path, data, "policy=checkpoints/ppo/flat-go2/policy.pt", overrides,
-               "rows=[incremental,dkuc]", "reference_rows=[replay]", "protocols=[0.0]",
-               "algorithm.max_iterations=1", config_name="rough-go2", tiny=tiny)
+    run = _run(tmp_path, data, overrides, "rows=[incremental,dkuc]", "reference_rows=[replay]",
+               "protocols=[0.0]", "algorithm.max_iterations=1", config_name="rough-go2", tiny=tiny)
     assert run.returncode == 0, run.stderr[-3000:]
     for kind in ("initial", "references"):
         meta = json.loads((data / kind / "metadata.json").read_text())
@@ -370,6 +368,31 @@ def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     for row in ("incremental", "dkuc", "replay"):
         t_sur = metrics["rows"][row]["tracking"]["0.0"]["T_sur"]
         assert 0 < t_sur <= 60, (row, t_sur)
+
+
+def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
+    """Flat-H1 (19 joint targets, the 45-dim humanoid state without orientation, H = 24,
+    eps_fail 0.15) through every stage. Its walking policy is still training, so the
+    committed 3M-step gains pilot (legs-only actor with a gait clock)
+    collects the data: the pipeline is what is tested, not the policy."""
+    data = tmp_path / "data"
+    tiny = [o if o != "model.latent_dim=40" else "model.latent_dim=60" for o in TINY]  # > 45
+    run = _run(tmp_path, data, "policy=checkpoints/ppo/flat-h1/pilot-stiff/policy.pt",
+               "rows=[incremental,dkuc]", "reference_rows=[replay]", "protocols=[0.0]",
+               "algorithm.max_iterations=1", config_name="flat-h1", tiny=tiny)
+    assert run.returncode == 0, run.stderr[-3000:]
+    for kind in ("initial", "references"):
+        meta = json.loads((data / kind / "metadata.json").read_text())
+        assert (meta["robot"], meta["action_dim"]) == ("h1", 19)
+        assert meta["state_layout"]["dim"] == 45
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert (metrics["suite"], metrics["robot"]) == ("flat-h1", "h1")
+    assert metrics["eps_fail"] == pytest.approx(0.15)
+    assert metrics["settings"]["tracking"]["horizon"] == 24
+    for row in ("incremental", "dkuc", "replay"):
+        plain = metrics["rows"][row]["tracking"]["0.0"]
+        assert 0 < plain["T_sur"] <= 60, (row, plain["T_sur"])
+        assert all(v == v for v in (plain["E_JrPE"], plain["E_JrAE"])), (row, plain)  # no NaN
 
 
 def test_clip_rows_that_are_not_run_are_refused_before_the_work(tmp_path, data_dir) -> None:

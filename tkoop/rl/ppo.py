@@ -82,7 +82,8 @@ def load_loss_state(loss_module: torch.nn.Module, state: Mapping[str, Any]) -> N
 
 def load_walking_policy(path: str, device: str | torch.device = "cpu"
                         ) -> tuple[ProbabilisticActor, dict]:
-    """The actor of a PPO checkpoint (``policy.pt`` or a training checkpoint) and its config."""
+    """The actor of a deployable policy (``policy.pt``, see ``recipes/ppo/train.py``) and its
+    config; a training checkpoint (``last.pt``) is refused: its run writes ``policy.pt``."""
     blob = load_checkpoint(path, map_location=device)
     if "actor" not in blob or "config" not in blob:
         raise TkoopDataError(f"{path} holds no walking policy (keys {sorted(blob)})")
