@@ -41,6 +41,7 @@ def test_cem_plans_through_the_model_and_beats_doing_nothing() -> None:
     assert action.shape == (1,) and -1.0 <= float(action) <= 1.0
     assert abs(float(action) - 0.6) < 0.15
 
+    @torch.no_grad()
     def cost(u: float) -> float:
         state, total = env.reset(td.clone()), 0.0
         for _ in range(4):
