@@ -42,7 +42,7 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
     assert cells[3] == "186.0 (188.5)"  # (180 + 192) / 2; paper (191.37 + 185.58) / 2
     dkuc = next(line for line in text.splitlines() if line.startswith("| DKUC"))
     assert [c.strip() for c in dkuc.strip("|").split("|")][1:4] == [
-        "", "145.0 ± 7.1 (115.7)", "145.0 (115.7)"]
+        "", "145.0 ± 7.1 (115.7)", "145.0 (115.7) over 1 of 2 suites"]
     assert (tmp_path / "summary.csv").is_file()
     per_seed = summarize(tmp_path / "flat-go2" / "cpu")
     line = next(row for row in per_seed.splitlines() if row.startswith("| incremental"))

@@ -211,8 +211,9 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
         if not t_avg:
             continue
         avg = lambda v, d: f"{statistics.mean(v):.{d}f}" if v else ""
-        lines.append([label, *t_cells, f"{avg(t_avg, 1)} ({avg(t_paper, 1)})", *e_cells,
-                      f"{avg(e_avg, 4)} ({avg(e_paper, 4)})"])
+        over = "" if len(t_avg) == len(suites) else f" over {len(t_avg)} of {len(suites)} suites"
+        lines.append([label, *t_cells, f"{avg(t_avg, 1)} ({avg(t_paper, 1)}){over}", *e_cells,
+                      f"{avg(e_avg, 4)} ({avg(e_paper, 4)}){over}"])
     seeds = {s: len(r) for s, r in suites.items()}
     md = [f"# Table 1 over the suites present ({scale} scale)", "",
           "Plain protocol, held-out references, 200 steps. One seed: T_sur [95 % bootstrap "
