@@ -88,7 +88,8 @@ def targets(suite: str, runs: dict[int, dict]) -> list[str]:
               f"{shown(sorted(plain, key=lambda m: -mean[m]), mean)}.")
     pairs = [(a, b) for i, a in enumerate(order) for b in order[i + 1:]]
     reversed_ = [(a, b) for a, b in pairs if mean[a] <= mean[b]]
-    md.append(f"- Pairs in the paper's order: {len(pairs) - len(reversed_)} of {len(pairs)}.")
+    md.append(f"- Pairs in the paper's order: {len(pairs) - len(reversed_)} of {len(pairs)}."
+              if pairs else "- The order needs a second method (the baselines are not in).")
     for a, b in reversed_:
         seeds = [s for s in plain[a] if s in plain[b]]
         flipped = [s for s in seeds if plain[a][s]["T_sur"] <= plain[b][s]["T_sur"]]
