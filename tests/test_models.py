@@ -189,7 +189,7 @@ def test_an_exactly_linear_system_has_zero_koopman_loss() -> None:
         x.append(x[-1] @ F.T + u[:, t] @ G.T)
     td = TensorDict(state=torch.stack(x, 1), action=u, batch_size=[B, H + 1])
     out = KoopmanKStepLoss(model)(td)
-    assert float(out["loss_linear"] + out["loss_recon"]) < 1e-24
+    assert float((out["loss_linear"] + out["loss_recon"]).detach()) < 1e-24
     torch.testing.assert_close(model.predict_states(td["state"][:, 0], u[:, :H]),
                                td["state"][:, 1:], atol=1e-12, rtol=0)
 
