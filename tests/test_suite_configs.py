@@ -62,3 +62,17 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     model = load_robot(robot, terrain)
     spec = get_robot_spec(robot)
     assert spec.state_layout.dim == state_dim and model.model.nu == action_dim
+
+
+def test_the_g1_follow_up_run_changes_only_the_command_range_and_budget() -> None:
+    """flat-g1-wide (pre-registered): flat-g1's run continued with one change, the whole
+    command range, for 15M more steps; everything else as flat-g1 (its own run folder)."""
+    base, wide = _compose("ppo", "flat-g1"), _compose("ppo", "flat-g1-wide")
+    assert base.env.command_curriculum.start == 0.3 and wide.env.command_curriculum is None
+    assert (base.collector.total_frames, wide.collector.total_frames) == (50_000_000,
+                                                                          65_000_000)
+    assert wide.checkpoint.dir == "runs/ppo/flat-g1-wide" != base.checkpoint.dir
+    for cfg in (base, wide):
+        cfg.env.command_curriculum, cfg.collector.total_frames = None, 0
+        cfg.checkpoint.dir, cfg.logger.exp_name = "", ""
+    assert base == wide

@@ -168,12 +168,13 @@ def main(cfg: DictConfig) -> None:
         iteration += 1
         # ---- logging ----------------------------------------------------------------------
         terms = data["next", "reward_terms"]
+        losses, scale = losses.detach(), batch["scale"].detach()  # the last minibatch's
         row = {"iteration": iteration, "frames": iteration * frames_per_batch,
                "reward_per_step": float(data["next", "reward"].mean()),
                "fall_rate": float(data["next", "terminated"].float().mean()),
                "loss_objective": float(losses["loss_objective"]),
                "loss_critic": float(losses["loss_critic"]), "kl": kl, "lr": lr,
-               "action_std": float(batch["scale"].mean()),
+               "action_std": float(scale.mean()),
                **({"loss_mirror": float(losses["loss_mirror"])} if "loss_mirror" in losses.keys()
                   else {}),
                **{f"reward/{k}": float(terms[k].mean()) for k in terms.keys()}}
