@@ -58,8 +58,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from tkoop.atomic import write_json_atomic
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
-from tkoop.data.dataset import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.rl.checkpoint import fault_point, load_checkpoint, save_checkpoint
 

@@ -17,18 +17,19 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import torch
 
+from tkoop.atomic import atomic_open, savefig_atomic, write_text_atomic
 from tkoop.metrics import METRICS
 
 
 def _write(out_stem: pathlib.Path, title: str, header: list[str], rows: list[list],
            fmt) -> None:
-    with open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
+    with atomic_open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
         writer.writerows(rows)
     lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(fmt(i, v) for i, v in enumerate(r)) + " |" for r in rows]
-    out_stem.with_suffix(".md").write_text(f"{title}\n\n" + "\n".join(lines) + "\n")
+    write_text_atomic(out_stem.with_suffix(".md"), f"{title}\n\n" + "\n".join(lines) + "\n")
 
 
 def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.Path,
@@ -65,7 +66,7 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
             cells.append("" if surv is None else f"{surv:.4f}")
             csv_rows.append(line)
             md_rows.append(cells)
-    with open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
+    with atomic_open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
         writer.writerows(csv_rows)
@@ -75,7 +76,8 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
     lines += ["| " + " | ".join(c) + " |" for c in md_rows]
     note = ("Errors: the paper's 1/(T J) average over all T steps (robots keep being simulated "
             "after failing); [low, high]: 95 % bootstrap interval over references.")
-    out_stem.with_suffix(".md").write_text(f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
+    write_text_atomic(out_stem.with_suffix(".md"),
+                      f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
 
 
 def write_kstep_table(epre: dict[str, dict], ks: list[int], out_stem: pathlib.Path, title: str,
@@ -100,7 +102,7 @@ def plot_kstep(epre: dict[str, dict], ks: list[int], path: pathlib.Path, title: 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    savefig_atomic(fig, path, dpi=130)
     plt.close(fig)
 
 
@@ -122,5 +124,5 @@ def plot_joint_tracking(example: dict[str, tuple[torch.Tensor, torch.Tensor]],
     axes[-1].set_xlabel("control step (20 ms)")
     fig.suptitle(f"Joint trajectories against the reference, {title}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, dpi=120)
     plt.close(fig)

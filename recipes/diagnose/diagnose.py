@@ -43,7 +43,7 @@ from reproduce_chains import (  # noqa: E402
 )
 from reproduce_rows import CHAINS  # noqa: E402
 
-from tkoop.data.dataset import write_json_atomic  # noqa: E402
+from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic  # noqa: E402
 from tkoop.errors import TkoopConfigError  # noqa: E402
 from tkoop.methods import load_model, model_payload  # noqa: E402
 from tkoop.metrics import kstep_prediction_error  # noqa: E402
@@ -151,11 +151,11 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
                  f"{epre['1']:.4f}" if epre else "",
                  f"{epre[str(max(int(k) for k in epre))]:.4f}" if epre else ""]
         rows.append(line)
-    with open(out / "diagnosis.csv", "w", newline="") as handle:
+    with atomic_open(out / "diagnosis.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *rows])
     md = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     md += ["| " + " | ".join(r) + " |" for r in rows]
-    (out / "diagnosis.md").write_text("\n".join(md) + "\n")
+    write_text_atomic(out / "diagnosis.md", "\n".join(md) + "\n")
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

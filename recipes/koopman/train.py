@@ -25,6 +25,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
+from tkoop.atomic import write_json_atomic
 from tkoop.data import TrajectoryDataset
 from tkoop.methods import (
     MethodConfig,
@@ -115,7 +116,7 @@ def run(cfg: DictConfig) -> None:
             "held_out_trajectories": len(held_ids),
             "methods": {m: {k: v for k, v in s.items() if k != "history"}
                         for m, s in results.items()}}
-    (out / "metrics.json").write_text(json.dumps(meta, indent=1))
+    write_json_atomic(out / "metrics.json", meta)
     print(json.dumps({"out_dir": str(out), **{m: s["E_pre"] for m, s in results.items()}}))
 
 

@@ -32,6 +32,7 @@ from torchrl.objectives.value import GAE
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
+from tkoop.atomic import atomic_open, savefig_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.policies import gaussian_kl, make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
@@ -219,10 +220,11 @@ def save_policy(path: pathlib.Path, actor: torch.nn.Module, obs_dim: int, defaul
 
 
 def write_history(history: list[dict], run_dir: pathlib.Path) -> None:
-    """history.csv and learning_curve.png (reward per step and velocity tracking)."""
+    """history.csv and learning_curve.png (reward per step and velocity tracking), each
+    written atomically (a stop right after a checkpoint once left a truncated history.csv)."""
     if not history:
         return
-    with open(run_dir / "history.csv", "w", newline="") as handle:
+    with atomic_open(run_dir / "history.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(history[0]))
         writer.writeheader()
         writer.writerows(history)
@@ -241,7 +243,7 @@ def write_history(history: list[dict], run_dir: pathlib.Path) -> None:
         ax.grid(alpha=0.3)
     fig.suptitle(f"PPO {run_dir.name}")
     fig.tight_layout()
-    fig.savefig(run_dir / "learning_curve.png", dpi=120)
+    savefig_atomic(fig, run_dir / "learning_curve.png", dpi=120)
     plt.close(fig)
 
 

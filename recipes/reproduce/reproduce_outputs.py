@@ -11,7 +11,7 @@ from omegaconf import DictConfig
 from reproduce_rows import CHAINS, LABELS, ROWS
 from reproduce_settings import result_settings
 
-from tkoop.data.dataset import write_json_atomic
+from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
 from tkoop.reporting import (
     plot_joint_tracking,
     plot_kstep,
@@ -138,9 +138,9 @@ def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: 
                           round(r.seconds, 1)])
     order = list(CHAINS)
     lines.sort(key=lambda line: (order.index(line[0]), int(line[1])))
-    with open(out / "iterations.csv", "w", newline="") as handle:
+    with atomic_open(out / "iterations.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *lines])
     md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",
           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     md += ["| " + " | ".join(str(v) for v in line) + " |" for line in lines]
-    (out / "iterations.md").write_text("\n".join(md) + "\n")
+    write_text_atomic(out / "iterations.md", "\n".join(md) + "\n")

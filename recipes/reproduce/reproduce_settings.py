@@ -12,7 +12,7 @@ from collections.abc import Iterator
 
 from omegaconf import DictConfig, OmegaConf
 
-from tkoop.data.dataset import write_json_atomic
+from tkoop.atomic import write_json_atomic
 from tkoop.errors import TkoopConfigError
 
 # config keys that do not change any result: a resumed run may differ in these only

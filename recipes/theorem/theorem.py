@@ -28,6 +28,7 @@ from omegaconf import DictConfig
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from tkoop.atomic import atomic_open, savefig_atomic, write_text_atomic  # noqa: E402
 from tkoop.data import TrajectoryDataset  # noqa: E402
 from tkoop.errors import TkoopConfigError  # noqa: E402
 from tkoop.methods import (  # noqa: E402
@@ -104,7 +105,7 @@ def main(cfg: DictConfig) -> None:
 
 def write_outputs(rows: list[dict], ks: list[int], out: pathlib.Path, title: str) -> None:
     keys = ["sweep", "m", "n", *[f"E_pre({k})" for k in ks]]
-    with open(out / "theorem.csv", "w", newline="") as f:
+    with atomic_open(out / "theorem.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, keys)
         writer.writeheader()
         writer.writerows(rows)
@@ -113,7 +114,7 @@ def write_outputs(rows: list[dict], ks: list[int], out: pathlib.Path, title: str
           "|---|---|---|" + "---|" * len(ks)]
     md += [f"| {r['sweep']} | {r['m']} | {r['n']} | " +
            " | ".join(f"{r[k]:.4f}" for k in keys[3:]) + " |" for r in rows]
-    (out / "theorem.md").write_text("\n".join(md) + "\n")
+    write_text_atomic(out / "theorem.md", "\n".join(md) + "\n")
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, sweep, label in ((axes[0], "m", "samples m (transitions)"),
                              (axes[1], "n", "latent dimension n")):
@@ -129,7 +130,7 @@ def write_outputs(rows: list[dict], ks: list[int], out: pathlib.Path, title: str
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "theorem.png", dpi=120)
+    savefig_atomic(fig, out / "theorem.png", dpi=120)
     plt.close(fig)
 
 

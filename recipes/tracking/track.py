@@ -20,6 +20,7 @@ import hydra
 import torch
 from omegaconf import DictConfig
 
+from tkoop.atomic import write_json_atomic
 from tkoop.data import TrajectoryDataset
 from tkoop.methods import load_model
 from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
@@ -102,9 +103,9 @@ def main(cfg: DictConfig) -> None:
         clip = write_clip(clips, out, width=int(cfg.clip.width), height=int(cfg.clip.height),
                           stride=int(cfg.clip.stride))
         print(f"clip: {clip['video']} ({clip['render_seconds']:.0f} s rendering)")
-    (out / "metrics.json").write_text(json.dumps({"suite": cfg.suite, "scale": cfg.scale,
-                                                  "eps_fail": eps_fail, "references": len(ids),
-                                                  "rows": results, "clip": clip}, indent=1))
+    write_json_atomic(out / "metrics.json", {"suite": cfg.suite, "scale": cfg.scale,
+                                             "eps_fail": eps_fail, "references": len(ids),
+                                             "rows": results, "clip": clip})
     print(json.dumps({"out_dir": str(out), **{r: v["0.0"]["T_sur"] for r, v in results.items()
                                                if "0.0" in v}}))
 

@@ -27,7 +27,6 @@ import hashlib
 import json
 import os
 import pathlib
-import tempfile
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -37,6 +36,7 @@ from tensordict import TensorDict
 from torchrl.data import TensorDictReplayBuffer, TensorStorage
 from torchrl.data.replay_buffers import SliceSampler
 
+from tkoop.atomic import write_json_atomic
 from tkoop.data.sampler import WindowSampler
 from tkoop.errors import TkoopConfigError, TkoopDataError
 
@@ -81,17 +81,6 @@ def _chunk_sha256(rows: TensorDict) -> str:
         digest.update(str(key).encode())
         digest.update(rows.get(key).contiguous().numpy().tobytes())
     return digest.hexdigest()
-
-
-def write_json_atomic(path: pathlib.Path, payload: dict, indent: int | None = 1) -> None:
-    """``payload`` as JSON at ``path``, atomically (temporary file, fsync, rename);
-    ``indent`` None: one line (bulk numbers)."""
-    fd, tmp = tempfile.mkstemp(prefix=".metadata.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as handle:
-        json.dump(payload, handle, indent=indent)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
 
 
 STD_FLOOR = 1e-3  # in the data's own units (rad, rad/s, m, m/s; normalised deltas)

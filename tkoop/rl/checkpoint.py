@@ -1,4 +1,5 @@
-"""Atomic checkpoints: write to a temporary file in the same folder, fsync, then rename.
+"""Atomic checkpoints (:func:`tkoop.atomic.atomic_open`: a temporary file in the same folder,
+fsync, then rename).
 
 A run killed at any moment leaves either the previous checkpoint or the new one, never a
 half-written file; a truncated or foreign file is refused with :class:`TkoopDataError`.
@@ -10,11 +11,11 @@ from __future__ import annotations
 import os
 import pathlib
 import signal
-import tempfile
 from typing import Any
 
 import torch
 
+from tkoop.atomic import atomic_open
 from tkoop.errors import TkoopDataError
 
 _FORMAT = "tkoop-checkpoint-v1"
@@ -23,17 +24,8 @@ _FORMAT = "tkoop-checkpoint-v1"
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> pathlib.Path:
     """Writes ``payload`` (anything ``torch.save`` takes) to ``path`` atomically."""
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save({"format": _FORMAT, "payload": payload}, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_open(path, "wb") as handle:
+        torch.save({"format": _FORMAT, "payload": payload}, handle)
     return path
 
 
