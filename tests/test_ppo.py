@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import math
 import os
 import pathlib
 import shutil
@@ -14,6 +13,8 @@ import time
 
 import pytest
 import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tkoop import TkoopConfigError
 from tkoop.policies import RunningNorm, gaussian_kl
@@ -58,7 +59,24 @@ def test_tiny_run_improves_the_return(tmp_path: pathlib.Path) -> None:
     result = evaluate_walking(actor, env, steps=20)
     env.close()
     assert result["robots"] == 4
-    assert math.isfinite(result["vx_mae"])
+    # a hand-rolled rollout of the same seed: |v_x error| pooled over the robot-steps
+    # before each robot's fall
+    twin = make_env(blob["config"]["env"], num_envs=4, resample_interval_s=None)
+    twin.set_seed(12345)
+    td, alive, error, steps = twin.reset(), torch.ones(4, dtype=torch.bool), 0.0, 0
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(20):
+            td = twin.step(actor(td))["next"]
+            alive &= ~td["terminated"].squeeze(-1)
+            error += float((td["command"][alive, 0] - td["observation"][alive, 0]).abs().sum())
+            steps += int(alive.sum())
+            td = TensorDict(observation=td["observation"], batch_size=td.batch_size)
+    twin.close()
+    assert result["vx_mae"] == pytest.approx(error / steps, rel=1e-5)
+    assert result["survival_rate"] == float(alive.float().mean())
+    for name in ("survival_rate", "vx_mae", "vy_mae", "yaw_rate_mae"):
+        low, high = result[f"{name}_ci"]
+        assert low <= result[name] <= high, name
 
 
 def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Path) -> None:

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 import torch
 
-from tkoop.metrics import TrackingTrajectories, bootstrap_ci, survival_steps, tracking_metrics
+from tkoop.metrics import (
+    TrackingTrajectories,
+    bootstrap_ci,
+    ratio_bootstrap_ci,
+    survival_steps,
+    tracking_metrics,
+    wilson_interval,
+)
 
 N, T, J = 3, 10, 4
 
@@ -92,3 +101,46 @@ def test_bootstrap_interval_brackets_the_mean_and_shrinks_with_n() -> None:
     out = tracking_metrics(meas, ref, eps_fail=0.16)
     low, high = out["T_sur_ci"]
     assert low <= out["T_sur"] <= high and low >= 0 and high <= T
+
+
+def test_ratio_interval_is_the_mean_interval_at_equal_weights_and_a_loop_otherwise() -> None:
+    """Equal step counts: the pooled ratio is a plain mean, so the interval is bootstrap_ci's
+    (same seeded draws). Unequal counts: the same draws, each resample's sum(a) / sum(b)
+    computed by a hand loop, give the same percentiles."""
+    g = torch.Generator().manual_seed(1)
+    a = torch.rand(50, generator=g, dtype=torch.float64) * 10
+    assert ratio_bootstrap_ci(a * 4, torch.full((50,), 4.0, dtype=torch.float64)) == \
+        pytest.approx(bootstrap_ci(a), rel=1e-12)
+    b = torch.randint(1, 500, (50,), generator=g).double()
+    index = torch.randint(50, (2000, 50), generator=torch.Generator().manual_seed(0))
+    ratios = torch.tensor([float(a[row].sum() / b[row].sum()) for row in index],
+                          dtype=torch.float64)
+    expected = torch.quantile(ratios, torch.tensor([0.025, 0.975], dtype=torch.float64))
+    assert ratio_bootstrap_ci(a, b) == pytest.approx(expected.tolist(), rel=1e-12)
+    with pytest.raises(ValueError, match="same"):
+        ratio_bootstrap_ci(a, b[:10])
+
+
+def test_wilson_interval_is_where_the_score_test_accepts() -> None:
+    """Wilson's interval is the set of p with |k - n p| <= z sqrt(n p (1 - p)): its ends
+    found by bisection on that inequality equal the closed form (222 of 256 robots, the
+    Flat-G1 50M survival, gives [0.820, 0.903])."""
+    z = 1.959964
+
+    def accepted(p: float, k: int, n: int) -> bool:
+        return abs(k - n * p) <= z * math.sqrt(n * p * (1 - p))
+
+    def edge(inside: float, outside: float, k: int, n: int) -> float:
+        for _ in range(100):
+            mid = (inside + outside) / 2
+            inside, outside = (mid, outside) if accepted(mid, k, n) else (inside, mid)
+        return inside
+
+    for k, n in ((222, 256), (3, 40), (1, 7)):
+        low, high = wilson_interval(k, n)
+        assert low == pytest.approx(edge(k / n, 0.0, k, n), abs=1e-9)
+        assert high == pytest.approx(edge(k / n, 1.0, k, n), abs=1e-9)
+    assert [round(v, 3) for v in wilson_interval(222, 256)] == [0.820, 0.903]
+    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0  # p inside
+    with pytest.raises(ValueError, match="trials"):
+        wilson_interval(5, 4)

@@ -5,7 +5,9 @@
     python recipes/ppo/evaluate.py --checkpoint checkpoints/ppo/flat-h1/policy.pt --standing
 
 Prints one JSON line last: survival_rate (robots that never fall), vx_mae, vy_mae
-[m/s] and yaw_rate_mae [rad/s] between command and measured base-frame velocity.
+[m/s] and yaw_rate_mae [rad/s] between command and measured base-frame velocity, each
+with its 95 % interval ``<name>_ci`` (Wilson for the survival rate, a bootstrap over
+robots for the errors), so a policy can be judged against a bar beyond the noise.
 ``--standing``: every command zero and no heading controller, so the errors are the drift of
 a robot asked to stand (the humanoids stand under their policy, not on the PD alone).
 """

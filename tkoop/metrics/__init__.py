@@ -6,10 +6,13 @@ from tkoop.metrics.tracking import (
     TrackingMetrics,
     TrackingTrajectories,
     bootstrap_ci,
+    ratio_bootstrap_ci,
     summarize,
     survival_steps,
     tracking_metrics,
+    wilson_interval,
 )
 
 __all__ = ["METRICS", "PAPER_KS", "TrackingMetrics", "TrackingTrajectories", "bootstrap_ci",
-           "kstep_prediction_error", "summarize", "survival_steps", "tracking_metrics"]
+           "kstep_prediction_error", "ratio_bootstrap_ci", "summarize", "survival_steps",
+           "tracking_metrics", "wilson_interval"]

@@ -88,9 +88,13 @@ def _resample_index(n: int, resamples: int, seed: int) -> torch.Tensor:
 
 
 def _percentile_interval(values: torch.Tensor, index: torch.Tensor, level: float) -> list[float]:
-    means = values.double().reshape(-1)[index].mean(1)
+    return _central_quantiles(values.double().reshape(-1)[index].mean(1), level)
+
+
+def _central_quantiles(statistics: torch.Tensor, level: float) -> list[float]:
+    """[low, high]: the (1 - level)/2 and (1 + level)/2 quantiles of bootstrap statistics."""
     tail = (1 - level) / 2
-    low, high = torch.quantile(means, torch.tensor([tail, 1 - tail], dtype=torch.float64))
+    low, high = torch.quantile(statistics, torch.tensor([tail, 1 - tail], dtype=torch.float64))
     return [float(low), float(high)]
 
 
@@ -129,6 +133,47 @@ def bootstrap_ci(values: torch.Tensor, level: float = 0.95, resamples: int = 200
     if values.numel() == 0:
         return [float("nan"), float("nan")]
     return _percentile_interval(values, _resample_index(values.numel(), resamples, seed), level)
+
+
+def ratio_bootstrap_ci(numerators: torch.Tensor, denominators: torch.Tensor,
+                       level: float = 0.95, resamples: int = 2000, seed: int = 0) -> list[float]:
+    """Percentile-bootstrap interval of the pooled ratio sum_i a_i / sum_i b_i, resampling
+    the units i (robots) with replacement: the interval of a mean over robot-steps when
+    robots contribute different numbers of steps b_i (e.g. an error summed until a fall).
+    Equal ``denominators`` give :func:`bootstrap_ci` of a_i / b.
+
+    >>> import torch
+    >>> a, b = torch.tensor([1.0, 2.0, 3.0, 4.0]), torch.tensor([1.0, 1.0, 2.0, 2.0])
+    >>> low, high = ratio_bootstrap_ci(a, b)
+    >>> bool(low <= float(a.sum() / b.sum()) <= high)
+    True
+    """
+    if numerators.shape != denominators.shape or numerators.dim() != 1:
+        raise ValueError(f"numerators {tuple(numerators.shape)} and denominators "
+                         f"{tuple(denominators.shape)} must be the same (N,) shape")
+    if numerators.numel() == 0:
+        return [float("nan"), float("nan")]
+    index = _resample_index(numerators.numel(), resamples, seed)
+    num, den = numerators.double()[index].sum(1), denominators.double()[index].sum(1)
+    return _central_quantiles(num / den.clamp_min(torch.finfo(torch.float64).tiny), level)
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> list[float]:
+    """Wilson score interval [low, high] of a binomial proportion p = k / n (95 % for the
+    default z): (p + z^2/2n -/+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n). Unlike p -/+ z
+    sqrt(p(1-p)/n) it stays inside [0, 1] and is not empty at p = 0 or 1.
+
+    >>> [round(v, 4) for v in wilson_interval(256, 256)]   # low = n / (n + z^2)
+    [0.9852, 1.0]
+    """
+    if trials <= 0 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes ({successes}) <= trials ({trials}), trials > 0")
+    p, n = successes / trials, trials
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    scale = 1 + z * z / n
+    # low <= p <= high exactly, also where rounding would put p = 1 outside (1 - 1e-16)
+    return [min(p, max(0.0, (centre - half) / scale)), max(p, min(1.0, (centre + half) / scale))]
 
 
 def summarize(per_robot: dict[str, torch.Tensor], ci: bool = True, seed: int = 0,

@@ -15,6 +15,7 @@ from torchrl.modules import ProbabilisticActor
 from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig
 from tkoop.envs.gait import GaitConfig
 from tkoop.errors import TkoopDataError
+from tkoop.metrics import ratio_bootstrap_ci, wilson_interval
 from tkoop.policies import controlled_joints, make_walking_actor_critic
 from tkoop.rl.checkpoint import load_checkpoint
 from tkoop.robots import get_robot_spec
@@ -98,35 +99,44 @@ def load_walking_policy(path: str, device: str | torch.device = "cpu"
 
 @torch.no_grad()
 def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500,
-                     seed: int = 12345) -> dict[str, float]:
+                     seed: int = 12345) -> dict[str, Any]:
     """Deterministic rollout from fresh random commands held for ``steps`` control steps.
 
     Returns the survival rate (share of robots that never fall) and, over the robot-steps
     before any fall, the mean absolute errors between commanded and measured base-frame
     x- and y-velocity [m/s] and yaw rate [rad/s], and the mean commanded planar speed
     ``command_speed`` = mean ||(v_x, v_y)|| [m/s] (0 when every robot is asked to stand).
+    Each figure comes with its 95 % interval (``<name>_ci``): Wilson's for the survival
+    rate, a bootstrap over robots for the errors (:func:`tkoop.metrics.ratio_bootstrap_ci`:
+    a robot that fell early contributes fewer steps).
     """
     env.set_seed(seed)
     td = env.reset()
     alive = torch.ones(env.num_envs, dtype=torch.bool)
-    err = {"vx": 0.0, "vy": 0.0, "yaw": 0.0, "speed": 0.0}
-    count = 0
+    # per robot: summed |error| over its steps before any fall, and the number of those steps
+    sums = {name: torch.zeros(env.num_envs, dtype=torch.float64)
+            for name in ("vx_mae", "vy_mae", "yaw_rate_mae", "command_speed")}
+    counts = torch.zeros(env.num_envs, dtype=torch.float64)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             td = env.step(actor(td))["next"]
             alive &= ~td["terminated"].squeeze(-1)
             obs, cmd = td["observation"], td["command"]
-            n = int(alive.sum())
-            err["vx"] += float((cmd[alive, 0] - obs[alive, 0]).abs().sum())
-            err["vy"] += float((cmd[alive, 1] - obs[alive, 1]).abs().sum())
-            err["yaw"] += float((cmd[alive, 2] - obs[alive, 5]).abs().sum())
-            err["speed"] += float(cmd[alive, :2].norm(dim=-1).sum())
-            count += n
+            live = alive.double()
+            sums["vx_mae"] += (cmd[:, 0] - obs[:, 0]).abs().double() * live
+            sums["vy_mae"] += (cmd[:, 1] - obs[:, 1]).abs().double() * live
+            sums["yaw_rate_mae"] += (cmd[:, 2] - obs[:, 5]).abs().double() * live
+            sums["command_speed"] += cmd[:, :2].norm(dim=-1).double() * live
+            counts += live
             td = TensorDict(observation=td["observation"], batch_size=td.batch_size)
-    count = max(count, 1)
-    return {"survival_rate": float(alive.float().mean()), "vx_mae": err["vx"] / count,
-            "vy_mae": err["vy"] / count, "yaw_rate_mae": err["yaw"] / count,
-            "command_speed": err["speed"] / count, "robots": env.num_envs, "steps": steps}
+    survivors = int(alive.sum())
+    result: dict[str, Any] = {"survival_rate": survivors / env.num_envs,
+                              "survival_rate_ci": wilson_interval(survivors, env.num_envs)}
+    total = max(float(counts.sum()), 1.0)
+    for name, per_robot in sums.items():
+        result[name] = float(per_robot.sum()) / total
+        result[f"{name}_ci"] = ratio_bootstrap_ci(per_robot, counts, seed=seed)
+    return {**result, "robots": env.num_envs, "steps": steps}
 
 
 def nan_guard(values: Mapping[str, torch.Tensor], iteration: int) -> None:
