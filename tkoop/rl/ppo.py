@@ -122,12 +122,13 @@ def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500
             td = env.step(actor(td))["next"]
             alive &= ~td["terminated"].squeeze(-1)
             obs, cmd = td["observation"], td["command"]
-            live = alive.double()
-            sums["vx_mae"] += (cmd[:, 0] - obs[:, 0]).abs().double() * live
-            sums["vy_mae"] += (cmd[:, 1] - obs[:, 1]).abs().double() * live
-            sums["yaw_rate_mae"] += (cmd[:, 2] - obs[:, 5]).abs().double() * live
-            sums["command_speed"] += cmd[:, :2].norm(dim=-1).double() * live
-            counts += live
+            step = {"vx_mae": (cmd[:, 0] - obs[:, 0]).abs(),
+                    "vy_mae": (cmd[:, 1] - obs[:, 1]).abs(),
+                    "yaw_rate_mae": (cmd[:, 2] - obs[:, 5]).abs(),
+                    "command_speed": cmd[:, :2].norm(dim=-1)}
+            for name, value in step.items():  # where, not * alive: a fallen robot's NaN stays out
+                sums[name] += torch.where(alive, value.double(), 0.0)
+            counts += alive.double()
             td = TensorDict(observation=td["observation"], batch_size=td.batch_size)
     survivors = int(alive.sum())
     result: dict[str, Any] = {"survival_rate": survivors / env.num_envs,
