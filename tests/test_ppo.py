@@ -77,6 +77,15 @@ def test_tiny_run_improves_the_return(tmp_path: pathlib.Path) -> None:
     for name in ("survival_rate", "vx_mae", "vy_mae", "yaw_rate_mae"):
         low, high = result[f"{name}_ci"]
         assert low <= result[name] <= high, name
+    # the bins of the commanded v_x partition the robots and pool back to vx_mae
+    bins = result["vx_by_command"]
+    assert sum(b["robots"] for b in bins) == 4
+    assert sum(b["survivors"] for b in bins) == int(alive.sum())
+    assert sum(b["robot_steps"] for b in bins) == steps
+    assert sum(b["vx_mae"] * b["robot_steps"] for b in bins) == pytest.approx(error, rel=1e-5)
+    for b in bins:
+        assert b["bin"][0] <= b["command_vx"] <= b["bin"][1]
+        assert b["bin"][1] - b["bin"][0] == pytest.approx(0.4)
 
 
 def test_sigkill_then_resume_ends_like_an_uninterrupted_run(tmp_path: pathlib.Path) -> None:
@@ -134,6 +143,42 @@ def test_gaussian_kl_against_torch_distributions() -> None:
     expected = torch.distributions.kl_divergence(torch.distributions.Normal(loc0, s0),
                                                  torch.distributions.Normal(loc1, s1))
     torch.testing.assert_close(gaussian_kl(loc0, s0, loc1, s1), expected.sum(-1).mean())
+
+
+def test_update_kl_leaves_out_the_mirror_images() -> None:
+    """The adaptive lr's KL over an augmented minibatch: over the collected rows only, so an
+    actor that has not moved gives 0, while the KL over the whole batch measures the random
+    actor's asymmetry on the mirror images (above the 2 desired_kl = 0.02 that lowers the
+    rate); once the actor moves, the KL of the collected rows by torch.distributions."""
+    from tkoop.envs.gait import GaitConfig
+    from tkoop.policies import make_walking_actor_critic
+    from tkoop.rl.ppo import update_kl
+    from tkoop.rl.symmetry import RobotMirror
+    from tkoop.tracking import make_tracking_env
+
+    env = make_tracking_env("h1", 1, steps=5)
+    env.cfg.gait = GaitConfig()
+    mirror, q0 = RobotMirror.of(env), env.spec.default_pose
+    env.close()
+    obs_dim = 12 + 3 * 19 + 2
+    torch.manual_seed(0)
+    actor, _, _ = make_walking_actor_critic(obs_dim, q0, init_std=0.08)
+    with torch.no_grad():
+        batch = actor(TensorDict(observation=torch.randn(128, obs_dim), batch_size=[128]))
+    augmented = torch.cat([batch, mirror.batch(batch)])
+    assert update_kl(actor, augmented, 128) == pytest.approx(0.0, abs=1e-6)
+    with torch.no_grad():
+        new = actor.get_dist(augmented.select("observation")).base_dist
+    whole = float(gaussian_kl(augmented["loc"], augmented["scale"], new.loc, new.scale))
+    assert whole > 0.02, whole  # measured: 14.9
+    with torch.no_grad():
+        for parameter in actor.parameters():
+            parameter.add_(1e-3 * torch.randn_like(parameter))
+        moved = actor.get_dist(batch.select("observation")).base_dist
+    expected = torch.distributions.kl_divergence(
+        torch.distributions.Normal(batch["loc"], batch["scale"]), moved).sum(-1).mean()
+    assert float(expected) > 1e-4
+    assert update_kl(actor, augmented, 128) == pytest.approx(float(expected), rel=1e-4)  # float32
 
 
 @pytest.mark.parametrize("kl,expected", [(0.05, 1e-3 / 1.5), (0.001, 1.5e-3), (0.01, 1e-3)])

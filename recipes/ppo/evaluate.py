@@ -7,7 +7,9 @@
 Prints one JSON line last: survival_rate (robots that never fall), vx_mae, vy_mae
 [m/s] and yaw_rate_mae [rad/s] between command and measured base-frame velocity, each
 with its 95 % interval ``<name>_ci`` (Wilson for the survival rate, a bootstrap over
-robots for the errors), so a policy can be judged against a bar beyond the noise.
+robots for the errors), so a policy can be judged against a bar beyond the noise, and
+``vx_by_command``, the v_x figures per 0.4 m/s bin of the commanded v_x (where a policy
+misses: backward, fast).
 ``--standing``: every command zero and no heading controller, so the errors are the drift of
 a robot asked to stand (the humanoids stand under their policy, not on the PD alone).
 """

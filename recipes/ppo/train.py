@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from tkoop.atomic import atomic_open, savefig_atomic
 from tkoop.errors import TkoopConfigError
-from tkoop.policies import gaussian_kl, make_walking_actor_critic
+from tkoop.policies import make_walking_actor_critic
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.curriculum import CommandCurriculum
 from tkoop.rl.ppo import (
@@ -44,6 +44,7 @@ from tkoop.rl.ppo import (
     make_env,
     nan_guard,
     policy_joints,
+    update_kl,
 )
 from tkoop.rl.symmetry import RobotMirror, mirror_loss
 
@@ -155,10 +156,9 @@ def main(cfg: DictConfig) -> None:
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss_module.parameters(), cfg.loss.max_grad_norm)
                 optimizer.step()
-                with torch.no_grad():  # adaptive lr on the analytic Gaussian KL
-                    new = actor.get_dist(batch.select("observation"))
-                    kl = float(gaussian_kl(batch["loc"], batch["scale"], new.base_dist.loc,
-                                           new.base_dist.scale))
+                # adaptive lr on the analytic Gaussian KL of the collected rows (not their
+                # mirror images: there it measures the policy's asymmetry; tkoop.rl.ppo)
+                kl = update_kl(actor, batch, len(observed))
                 if not warm_up:  # the actor does not move: no KL to adapt to
                     lr = adapt_learning_rate(lr, kl, cfg.optim.desired_kl, cfg.optim.lr_min,
                                              cfg.optim.lr_max)

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
@@ -16,7 +16,7 @@ from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig
 from tkoop.envs.gait import GaitConfig
 from tkoop.errors import TkoopDataError
 from tkoop.metrics import ratio_bootstrap_ci, wilson_interval
-from tkoop.policies import controlled_joints, make_walking_actor_critic
+from tkoop.policies import controlled_joints, gaussian_kl, make_walking_actor_critic
 from tkoop.rl.checkpoint import load_checkpoint
 from tkoop.robots import get_robot_spec
 
@@ -51,6 +51,22 @@ def adapt_learning_rate(lr: float, kl: float, desired_kl: float, lr_min: float,
     elif 0.0 < kl < 0.5 * desired_kl:
         lr *= 1.5
     return min(max(lr, lr_min), lr_max)
+
+
+def update_kl(actor: ProbabilisticActor, batch: TensorDictBase, collected: int) -> float:
+    """The KL the adaptive learning rate follows: KL(pi_old || pi_new) over the first
+    ``collected`` rows of the minibatch only, the transitions the policy collected.
+
+    With symmetry augmentation the minibatch also holds their mirror images, whose ``loc`` is
+    M mu_old(o) while the new policy is evaluated at M o; on those rows the KL measures the
+    policy's asymmetry, mu(M o) - M mu(o), which no learning rate shrinks (with the humanoids'
+    action std of 0.05-0.09 rad it alone exceeded 2 desired_kl and pinned the rate at lr_min).
+    rsl_rl's PPO likewise takes the KL over the original part of an augmented batch.
+    """
+    head = batch[:collected]
+    with torch.no_grad():
+        new = actor.get_dist(head.select("observation")).base_dist
+        return float(gaussian_kl(head["loc"], head["scale"], new.loc, new.scale))
 
 
 def policy_joints(cfg: Mapping[str, Any]) -> list[int] | None:
@@ -108,7 +124,8 @@ def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500
     ``command_speed`` = mean ||(v_x, v_y)|| [m/s] (0 when every robot is asked to stand).
     Each figure comes with its 95 % interval (``<name>_ci``): Wilson's for the survival
     rate, a bootstrap over robots for the errors (:func:`tkoop.metrics.ratio_bootstrap_ci`:
-    a robot that fell early contributes fewer steps).
+    a robot that fell early contributes fewer steps). ``vx_by_command``: the v_x figures per
+    0.4 m/s bin of the commanded v_x (:func:`_vx_by_command`).
     """
     env.set_seed(seed)
     td = env.reset()
@@ -117,11 +134,16 @@ def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500
     sums = {name: torch.zeros(env.num_envs, dtype=torch.float64)
             for name in ("vx_mae", "vy_mae", "yaw_rate_mae", "command_speed")}
     counts = torch.zeros(env.num_envs, dtype=torch.float64)
+    measured_vx = torch.zeros(env.num_envs, dtype=torch.float64)  # summed like the errors
+    commanded_vx = None
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(steps):
             td = env.step(actor(td))["next"]
             alive &= ~td["terminated"].squeeze(-1)
             obs, cmd = td["observation"], td["command"]
+            if commanded_vx is None:  # held for the run
+                commanded_vx = cmd[:, 0].double().clone()
+            measured_vx += torch.where(alive, obs[:, 0].double(), 0.0)
             step = {"vx_mae": (cmd[:, 0] - obs[:, 0]).abs(),
                     "vy_mae": (cmd[:, 1] - obs[:, 1]).abs(),
                     "yaw_rate_mae": (cmd[:, 2] - obs[:, 5]).abs(),
@@ -137,7 +159,31 @@ def evaluate_walking(actor: ProbabilisticActor, env: LeggedEnv, steps: int = 500
     for name, per_robot in sums.items():
         result[name] = float(per_robot.sum()) / total
         result[f"{name}_ci"] = ratio_bootstrap_ci(per_robot, counts, seed=seed)
+    result["vx_by_command"] = _vx_by_command(commanded_vx, alive, sums["vx_mae"], measured_vx,
+                                             counts)
     return {**result, "robots": env.num_envs, "steps": steps}
+
+
+def _vx_by_command(commanded: torch.Tensor, alive: torch.Tensor, error: torch.Tensor,
+                   measured: torch.Tensor, counts: torch.Tensor, width: float = 0.4
+                   ) -> list[dict[str, Any]]:
+    """The v_x figures per bin of the commanded v_x: bins ``width`` [m/s] wide with one
+    centred on 0 (edges +-0.2, +-0.6, ... at the default), each with its robots, survivors,
+    robot-steps before a fall, mean command, mean measured v_x and v_x MAE (pooled over those
+    robot-steps, like ``vx_mae``). Shows where a policy misses: a robot that stands when
+    asked to walk backward has mean measured v_x near 0 in the negative bins."""
+    index = torch.round(commanded / width).long()
+    rows = []
+    for k in sorted(set(index.tolist())):
+        m = index == k
+        steps = max(float(counts[m].sum()), 1.0)
+        rows.append({"bin": [round((k - 0.5) * width, 6), round((k + 0.5) * width, 6)],
+                     "robots": int(m.sum()), "survivors": int((alive & m).sum()),
+                     "robot_steps": int(counts[m].sum()),
+                     "command_vx": float(commanded[m].mean()),
+                     "measured_vx": float(measured[m].sum()) / steps,
+                     "vx_mae": float(error[m].sum()) / steps})
+    return rows
 
 
 def nan_guard(values: Mapping[str, torch.Tensor], iteration: int) -> None:
