@@ -59,7 +59,7 @@ def update_kl(actor: ProbabilisticActor, batch: TensorDictBase, collected: int) 
 
     With symmetry augmentation the minibatch also holds their mirror images, whose ``loc`` is
     M mu_old(o) while the new policy is evaluated at M o; on those rows the KL measures the
-    policy's asymmetry, mu(M o) - M mu(o), which no learning rate shrinks (measured: 0.0234
+    policy's asymmetry, mu(M o) - M mu(o), which no learning rate shrinks (measured: 0.0250
     for the 65M Flat-G1 policy with no update, above the 2 desired_kl that lowers the rate,
     which sat at lr_min for 79 % of that run).
     rsl_rl's PPO likewise takes the KL over the original part of an augmented batch.
