@@ -1,3 +1,4 @@
+# resolved training config of policy.pt (80M steps, flat-g1-kl.yaml), read from the checkpoint
 env:
   robot: g1_isaaclab
   terrain: flat
@@ -14,10 +15,7 @@ env:
     heading_command: true
     standing_fraction: 0.05
     resample_interval_s: 10.0
-  command_curriculum:
-    start: 0.3
-    step: 0.1
-    threshold: 0.8
+  command_curriculum: null
   reward:
     weights:
       track_lin_vel_xy_exp: 1.0
@@ -39,7 +37,7 @@ env:
     swing_height: 0.08
 collector:
   steps_per_env: 24
-  total_frames: 50000000
+  total_frames: 80000000
 policy:
   hidden:
   - 128
@@ -73,11 +71,11 @@ logger:
   backend: csv
   project: tkoop
   group: ppo-flat-g1
-  exp_name: ppo-flat-g1
+  exp_name: ppo-flat-g1-kl
 checkpoint:
-  dir: runs/ppo/flat-g1
+  dir: runs/ppo/flat-g1-kl
   interval: 10
   resume: true
-  resume_from: checkpoints/ppo/flat-g1/resume/last.pt
+  resume_from: runs/carry/flat-g1-65M-last.pt
 init_from: null
 threads: 1
