@@ -290,6 +290,24 @@ def test_critic_warm_up_leaves_the_fine_tuned_actor_in_place(tmp_path: pathlib.P
     assert [float(r["lr"]) for r in history] == [1e-3, 1e-3]
 
 
+def test_a_warm_up_with_the_mirror_loss_keeps_every_history_column(
+        tmp_path: pathlib.Path) -> None:
+    """Critic warm-up beside a mirror loss (Rough-G1's fine-tune): the warm-up rows have no
+    loss_mirror, the later ones do; history.csv holds all rows with the column (empty while
+    warming up). Once it was named from the first row only and the run died at its first
+    checkpoint after the warm-up."""
+    run_dir = tmp_path / "ppo-warm-mirror"
+    source = ROOT / "checkpoints" / "ppo" / "flat-go2" / "policy.pt"
+    subprocess.run(_command(run_dir, 8, 3, f"init_from={source}", "checkpoint.interval=3",
+                            "loss.critic_warmup_iterations=1", "loss.symmetry.mirror_loss=0.1"),
+                   check=True, capture_output=True)
+    history = _history(run_dir)
+    assert [r["iteration"] for r in history] == ["1", "2", "3"]
+    assert history[0]["loss_mirror"] == ""
+    assert all(float(r["loss_mirror"]) >= 0 for r in history[1:])
+    assert float(history[0]["lr"]) == 1e-3  # the warm-up does not adapt the rate
+
+
 def test_the_committed_go2_policy_stands_still_under_a_zero_command() -> None:
     """``evaluate.py --standing``: every command zero, no heading controller; the committed
     Flat-Go2 policy keeps every robot up and drifts by less than 0.1 m/s (the humanoids'

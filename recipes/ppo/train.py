@@ -224,8 +224,11 @@ def write_history(history: list[dict], run_dir: pathlib.Path) -> None:
     written atomically (a stop right after a checkpoint once left a truncated history.csv)."""
     if not history:
         return
+    # every column any row has, in order of first appearance: a fine-tune's critic warm-up
+    # rows have no loss_mirror (the actor's losses are not computed); their cells stay empty
+    columns = list(dict.fromkeys(key for row in history for key in row))
     with atomic_open(run_dir / "history.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(history[0]))
+        writer = csv.DictWriter(handle, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(history)
     frames = [r["frames"] / 1e6 for r in history]
