@@ -225,7 +225,7 @@ def write_history(history: list[dict], run_dir: pathlib.Path) -> None:
     if not history:
         return
     # every column any row has, in order of first appearance: a fine-tune's critic warm-up
-    # rows have no loss_mirror (the actor's losses are not computed); their cells stay empty
+    # rows have no loss_mirror (not computed while only the critic learns); their cells stay empty
     columns = list(dict.fromkeys(key for row in history for key in row))
     with atomic_open(run_dir / "history.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, restval="")
