@@ -13,6 +13,10 @@
 # resumes from its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later
 # sitting"). One thread per call (two copies fill two cores); logs beside the locks
 # (`runs/queue/[<config>-]<seed>-<rows>.log`).
+# An item longer than a sitting carries to the next one: stop the queue, then
+# `bash scripts/carry_queue.sh QUEUE_FILE` packs each unfinished out_dir's runs/ into
+# checkpoints/queue/ (commit it); this script unpacks it into an out_dir without runs/
+# before the item runs, and removes it once every item of that out_dir is done.
 # TKOOP_QUEUE_DRY_RUN=1: write each call to its log instead of running it.
 set -uo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -20,17 +24,9 @@ cd "$ROOT"
 QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
 [ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
 source scripts/setup_env.sh
+source scripts/queue_items.sh
 export OMP_WAIT_POLICY=PASSIVE
 mkdir -p runs/queue
-
-missing() {  # prints the rows of "$2" (comma-separated) not yet in "$1"/metrics.json
-  python - "$1" "$2" <<'EOF'
-import json, pathlib, sys
-path = pathlib.Path(sys.argv[1]) / "metrics.json"
-have = set(json.loads(path.read_text())["rows"]) if path.exists() else set()
-print(",".join(r for r in sys.argv[2].split(",") if r not in have))
-EOF
-}
 
 row_args() {  # "$1" (comma-separated rows) -> "rows=[...] reference_rows=[...]"
   local learned=() reference=() all=() row
@@ -42,13 +38,26 @@ row_args() {  # "$1" (comma-separated rows) -> "rows=[...] reference_rows=[...]"
   echo "rows=[${learned[*]}] reference_rows=[${reference[*]}]"
 }
 
+drop_carried() {  # removes out_dir "$1"'s carried runs/ once every item writing there is done
+  local carried
+  carried="$(queue_carry_file "$1")"
+  if [ -f "$carried" ] && [ -z "$(queue_item_names "$QUEUE" "$1")" ]; then
+    rm -f "$carried" && echo "every item of $1 is done: removed $carried (commit it)"
+  fi
+}
+
 while read -r seed out rows config; do
   case "$seed" in ''|'#'*) continue ;; esac
-  [ -n "$(missing "$out" "$rows")" ] || continue
-  name="${config:+$config-}${seed}-${rows//,/+}"
+  [ -n "$(missing "$out" "$rows")" ] || { drop_carried "$out"; continue; }
+  name="$(queue_item_name "$seed" "$rows" "$config")"
   exec 9>"runs/queue/$name.lock"
   if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
   echo "=== $(date -u +%FT%TZ) $name -> $out"
+  carried="$(queue_carry_file "$out")"
+  if [ ! -d "$out/runs" ] && [ -f "$carried" ]; then  # an earlier sitting's (carry_queue.sh)
+    mkdir -p "$out" && tar -C "$out" -xf "$carried" || exit 1
+    echo "restored $out/runs from $carried"
+  fi
   read -r learned reference <<<"$(row_args "$rows")"
   ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py \
       --config-name "${config:-flat-go2}" seed="$seed" out_dir="$out" threads=1 \
@@ -58,5 +67,6 @@ while read -r seed out rows config; do
   flock -u 9
   echo "=== $(date -u +%FT%TZ) $name rc=$rc (log runs/queue/$name.log)"
   [ "$rc" -eq 0 ] || exit "$rc"
+  drop_carried "$out"
 done <"$QUEUE"
 echo "queue $QUEUE: nothing left to run here"

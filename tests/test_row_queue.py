@@ -102,3 +102,65 @@ def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> No
             assert set(rows.split(",")) <= set(ROWS), where
             items += 1
     assert items > 0
+
+
+def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_when_done(
+        tmp_path) -> None:
+    """carry_queue.sh packs an unfinished out_dir's runs/ (refused while its item runs);
+    row_queue.sh unpacks it into an out_dir without runs/ before the item, byte for byte, and
+    deletes it once every item of that out_dir is done."""
+    carry_dir = tmp_path / "carried"
+    env = {**os.environ, "TKOOP_QUEUE_DRY_RUN": "1", "TKOOP_QUEUE_CARRY_DIR": str(carry_dir)}
+    out = tmp_path / f"seed0-{tmp_path.name}"  # item names are unique per test run
+    model = out / "runs" / "incremental" / "models" / "T1.partial.pt"
+    model.parent.mkdir(parents=True)
+    model.write_bytes(bytes(range(256)) * 40)
+    (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}}}))
+    queue = tmp_path / "queue.txt"
+    queue.write_text(f"0 {out} dkuc\n0 {out} incremental\n")
+
+    def script(name: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", str(ROOT / "scripts" / name), str(queue)], cwd=ROOT,
+                              env=env, capture_output=True, text=True, timeout=300,
+                              check=False)
+
+    lock_dir = ROOT / "runs" / "queue"
+    lock_dir.mkdir(parents=True, exist_ok=True)
+    name = "0-incremental"
+    lock, log = lock_dir / f"{name}.lock", lock_dir / f"{name}.log"
+    holder = subprocess.Popen(["flock", str(lock), "sleep", "600"], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while subprocess.run(["flock", "-n", str(lock), "true"], check=False).returncode == 0:
+            assert time.monotonic() < deadline, "the lock holder did not take the lock"
+            time.sleep(0.05)
+        refused = script("carry_queue.sh")
+    finally:
+        os.killpg(holder.pid, signal.SIGKILL)
+        holder.wait()
+    assert refused.returncode == 3 and "0-incremental is running" in refused.stderr
+    assert not carry_dir.exists() or not any(carry_dir.iterdir())
+
+    carried = script("carry_queue.sh")
+    assert carried.returncode == 0, carried.stderr[-2000:]
+    packed = carry_dir / f"{str(out).replace('/', '-')}.runs.tar"
+    assert packed.is_file() and "1 out_dir(s) carried" in carried.stdout
+
+    import shutil
+    shutil.rmtree(out / "runs")  # a fresh checkout
+    try:
+        resumed = script("row_queue.sh")
+        call = log.read_text()
+    finally:
+        for suffix in (".lock", ".log"):
+            (lock_dir / f"{name}{suffix}").unlink(missing_ok=True)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert f"restored {out}/runs from" in resumed.stdout
+    assert model.read_bytes() == bytes(range(256)) * 40
+    assert f"out_dir={out}" in call and "rows=[incremental]" in call
+    assert packed.is_file()  # the item still misses its row (a dry run adds none)
+
+    (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}, "incremental": {}}}))
+    done = script("row_queue.sh")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert not packed.exists() and "removed" in done.stdout

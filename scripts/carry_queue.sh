@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Carries the unfinished items of a row queue (scripts/row_queue.sh) to a later sitting: a
+# fresh checkout has no `runs/` (not committed), so an item longer than a sitting would start
+# again from nothing every time. For each out_dir of QUEUE_FILE with an item still missing
+# rows, this packs `<out_dir>/runs` (models, partial trainings, D_incre, tracking caches: the
+# state a stopped call resumes from, docs/recipes/reproduce.md "Resuming") into
+# `checkpoints/queue/<out_dir with / as ->.runs.tar` (temporary file, then rename), to be
+# committed; row_queue.sh unpacks it into an out_dir that has no `runs/` before the item
+# runs, and deletes it once every item of that out_dir is done.
+#
+#     bash scripts/carry_queue.sh [QUEUE_FILE]   # default: scripts/queues/flat-go2-cpu.txt
+#
+# Refused while an item of the queue runs (its lock is held): stop the queue first (kill its
+# process group, `kill -- -<pid>`; a stopped call loses at most one epoch). The datasets under
+# `data/` are not carried: the next sitting rebuilds them, equal to rounding (reproduce.md,
+# "Across machines and sittings").
+set -uo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
+[ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
+source scripts/setup_env.sh
+source scripts/queue_items.sh
+mkdir -p runs/queue "${TKOOP_QUEUE_CARRY_DIR:-checkpoints/queue}"
+
+for out in $(queue_unfinished_dirs "$QUEUE"); do
+  for name in $(queue_item_names "$QUEUE" "$out"); do
+    if ! flock -n "runs/queue/$name.lock" true 2>/dev/null; then
+      echo "item $name is running (its lock runs/queue/$name.lock is held): stop the queue" \
+           "first, then carry" >&2
+      exit 3
+    fi
+  done
+done
+carried=0
+for out in $(queue_unfinished_dirs "$QUEUE"); do
+  [ -d "$out/runs" ] || continue
+  dest="$(queue_carry_file "$out")"
+  tar -C "$out" -cf "$dest.tmp" runs && mv "$dest.tmp" "$dest" || { rm -f "$dest.tmp"; exit 1; }
+  echo "carried $out/runs -> $dest ($(du -h "$dest" | cut -f1))"
+  carried=$((carried + 1))
+done
+echo "queue $QUEUE: $carried out_dir(s) carried; commit ${TKOOP_QUEUE_CARRY_DIR:-checkpoints/queue}/"
