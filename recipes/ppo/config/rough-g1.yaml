@@ -20,6 +20,8 @@
 #
 # If it misses the bar on rough ground, the run resumes to 20M (rough-go2's rule) and is
 # judged again once there.
+# Result (session 23): it met the bar at 10M, survival 0.973 [0.945, 0.987] on rough ground,
+# v_x MAE 0.112 [0.105, 0.119] m/s: checkpoints/ppo/rough-g1/ (policy.pt, evaluation-10M-*.json).
 defaults:
   - flat-g1
   - _self_
