@@ -8,6 +8,11 @@
 # ankle 20): kept by the pre-registered gains pilot (checkpoints/ppo/flat-h1/README.md: fall
 # rate 0.00028 against h1_isaaclab's 0.0038 a step at 3M steps). Not trained to the budget
 # yet: the run resumes pilot-stiff/last.pt across sittings.
+# Judged once at 50M (fixed 2026-12-20, session 23, before the 50M evaluation): the issue's
+# bar on flat ground (evaluate.py: survival >= 0.95 over 500 steps on 256 random commands,
+# v_x MAE <= 0.25 m/s), plus --standing and --terrain rough. If it misses, the same run
+# resumes to 80M (collector.total_frames=80_000_000, checkpoint.resume_from its last.pt: the
+# budget Flat-G1 needed) and is judged once again there; a miss at 80M is reported as is.
 defaults:
   - flat-go2
   - _self_
