@@ -372,13 +372,11 @@ def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
 
 def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     """Flat-H1 (19 joint targets, the 45-dim humanoid state without orientation, H = 24,
-    eps_fail 0.15) through every stage. Its walking policy is still training, so the
-    committed 3M-step gains pilot (legs-only actor with a gait clock)
-    collects the data: the pipeline is what is tested, not the policy."""
+    eps_fail 0.15) through every stage, its data collected by the suite's own committed
+    walking policy (the config's, legs-only actor with a gait clock, 50M steps)."""
     data = tmp_path / "data"
     tiny = [o if o != "model.latent_dim=40" else "model.latent_dim=60" for o in TINY]  # > 45
-    run = _run(tmp_path, data, "policy=checkpoints/ppo/flat-h1/pilot-stiff/policy.pt",
-               "rows=[incremental,dkuc]", "reference_rows=[replay]", "protocols=[0.0]",
+    run = _run(tmp_path, data, "rows=[incremental,dkuc]", "reference_rows=[replay]", "protocols=[0.0]",
                "algorithm.max_iterations=1", config_name="flat-h1", tiny=tiny)
     assert run.returncode == 0, run.stderr[-3000:]
     for kind in ("initial", "references"):
