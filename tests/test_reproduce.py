@@ -376,8 +376,9 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     walking policy (the config's, legs-only actor with a gait clock, 50M steps)."""
     data = tmp_path / "data"
     tiny = [o if o != "model.latent_dim=40" else "model.latent_dim=60" for o in TINY]  # > 45
-    run = _run(tmp_path, data, "rows=[incremental,dkuc]", "reference_rows=[replay]", "protocols=[0.0]",
-               "algorithm.max_iterations=1", config_name="flat-h1", tiny=tiny)
+    run = _run(tmp_path, data, "rows=[incremental,dkuc]", "reference_rows=[replay]",
+               "protocols=[0.0]", "algorithm.max_iterations=1", config_name="flat-h1",
+               tiny=tiny)
     assert run.returncode == 0, run.stderr[-3000:]
     for kind in ("initial", "references"):
         meta = json.loads((data / kind / "metadata.json").read_text())
