@@ -15,13 +15,9 @@
 # `data/` are not carried: the next sitting rebuilds them, equal to rounding (reproduce.md,
 # "Across machines and sittings").
 set -uo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$ROOT"
-QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
-[ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
-source scripts/setup_env.sh
-source scripts/queue_items.sh
-mkdir -p runs/queue "${TKOOP_QUEUE_CARRY_DIR:-checkpoints/queue}"
+source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
+queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
+mkdir -p "${TKOOP_QUEUE_CARRY_DIR:-checkpoints/queue}"
 
 for out in $(queue_unfinished_dirs "$QUEUE"); do
   for name in $(queue_item_names "$QUEUE" "$out"); do

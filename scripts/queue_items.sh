@@ -1,6 +1,15 @@
 # The items of a row-queue file (scripts/row_queue.sh), shared by row_queue.sh and
-# carry_queue.sh. Source it from the repository root (needs python with the standard library).
-# Each line of a queue file: `<seed> <out_dir> <row>[,<row>...] [<config>]`; `#` comments.
+# carry_queue.sh. Each line of a queue file: `<seed> <out_dir> <row>[,<row>...] [<config>]`;
+# `#` comments.
+
+queue_open() {  # "$1" the queue file (default flat-go2-cpu.txt): cd to the repository root,
+  # set QUEUE (exit 2 if it is missing), install/activate the environment, make runs/queue
+  cd "$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" || exit 1
+  QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
+  [ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
+  source scripts/setup_env.sh
+  mkdir -p runs/queue
+}
 
 missing() {  # prints the rows of "$2" (comma-separated) not yet in "$1"/metrics.json
   python - "$1" "$2" <<'EOF'

@@ -19,14 +19,9 @@
 # before the item runs, and removes it once every item of that out_dir is done.
 # TKOOP_QUEUE_DRY_RUN=1: write each call to its log instead of running it.
 set -uo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$ROOT"
-QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
-[ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
-source scripts/setup_env.sh
-source scripts/queue_items.sh
+source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
+queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
 export OMP_WAIT_POLICY=PASSIVE
-mkdir -p runs/queue
 
 row_args() {  # "$1" (comma-separated rows) -> "rows=[...] reference_rows=[...]"
   local learned=() reference=() all=() row
