@@ -8,6 +8,7 @@ queue_open() {  # "$1" the queue file (default flat-go2-cpu.txt): cd to the repo
   QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
   [ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
   source scripts/setup_env.sh
+  set +e  # setup_env.sh sets -e; the callers read each call's exit status themselves
   mkdir -p runs/queue
 }
 

@@ -49,9 +49,16 @@ while read -r seed out rows config; do
   if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
   echo "=== $(date -u +%FT%TZ) $name -> $out"
   carried="$(queue_carry_file "$out")"
-  if [ ! -d "$out/runs" ] && [ -f "$carried" ]; then  # an earlier sitting's (carry_queue.sh)
-    mkdir -p "$out" && tar -C "$out" -xf "$carried" || exit 1
-    echo "restored $out/runs from $carried"
+  if [ -f "$carried" ]; then  # an earlier sitting's (carry_queue.sh), into a fresh checkout
+    (  # one copy restores an out_dir at a time; unpacked aside, then renamed (atomic)
+      flock 8
+      if [ ! -d "$out/runs" ]; then
+        rm -rf "$out/.runs.restoring" && mkdir -p "$out/.runs.restoring" \
+          && tar -C "$out/.runs.restoring" -xf "$carried" \
+          && mv "$out/.runs.restoring/runs" "$out/runs" && rmdir "$out/.runs.restoring" \
+          && echo "restored $out/runs from $carried"
+      fi
+    ) 8>"runs/queue/$(basename "$carried").lock" || exit 1
   fi
   read -r learned reference <<<"$(row_args "$rows")"
   ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py \

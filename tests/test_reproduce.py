@@ -15,6 +15,7 @@ import sys
 
 import pytest
 
+from tkoop.data import file_sha256
 from tkoop.render import load_clips
 from tkoop.rl import load_checkpoint
 
@@ -384,6 +385,8 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
         meta = json.loads((data / kind / "metadata.json").read_text())
         assert (meta["robot"], meta["action_dim"]) == ("h1", 19)
         assert meta["state_layout"]["dim"] == 45
+        policy = ROOT / "checkpoints" / "ppo" / "flat-h1" / "policy.pt"
+        assert meta["policy_sha256"] == file_sha256(policy), "not the suite's policy"
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert (metrics["suite"], metrics["robot"]) == ("flat-h1", "h1")
     assert metrics["eps_fail"] == pytest.approx(0.15)

@@ -117,7 +117,8 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     model.write_bytes(bytes(range(256)) * 40)
     (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}}}))
     queue = tmp_path / "queue.txt"
-    queue.write_text(f"0 {out} dkuc\n0 {out} incremental\n")
+    tag = tmp_path.name  # as <config>: unique item names (their locks live in runs/queue)
+    queue.write_text(f"0 {out} dkuc {tag}\n0 {out} incremental {tag}\n")
 
     def script(name: str) -> subprocess.CompletedProcess:
         return subprocess.run(["bash", str(ROOT / "scripts" / name), str(queue)], cwd=ROOT,
@@ -126,7 +127,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
 
     lock_dir = ROOT / "runs" / "queue"
     lock_dir.mkdir(parents=True, exist_ok=True)
-    name = "0-incremental"
+    name = f"{tag}-0-incremental"
     lock, log = lock_dir / f"{name}.lock", lock_dir / f"{name}.log"
     holder = subprocess.Popen(["flock", str(lock), "sleep", "600"], start_new_session=True)
     try:
@@ -138,7 +139,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     finally:
         os.killpg(holder.pid, signal.SIGKILL)
         holder.wait()
-    assert refused.returncode == 3 and "0-incremental is running" in refused.stderr
+    assert refused.returncode == 3 and f"{name} is running" in refused.stderr
     assert not carry_dir.exists() or not any(carry_dir.iterdir())
 
     carried = script("carry_queue.sh")
@@ -154,6 +155,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     finally:
         for suffix in (".lock", ".log"):
             (lock_dir / f"{name}{suffix}").unlink(missing_ok=True)
+        (lock_dir / f"{packed.name}.lock").unlink(missing_ok=True)  # the restore's
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"restored {out}/runs from" in resumed.stdout
     assert model.read_bytes() == bytes(range(256)) * 40
