@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -106,7 +107,8 @@ def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
 
 def test_theorem_recipe_sweeps_m_and_n(pipeline: pathlib.Path) -> None:
     """Figure 7's two sweeps at tiny scale: each point trains its own model on the first m
-    transitions (whole trajectories), a point shared by both sweeps is trained once, and an
+    transitions (whole trajectories), a point shared by both sweeps is trained once, the
+    measured points resume without their models (and only with the same settings), and an
     m beyond the training split is refused."""
     sys.path.insert(0, str(ROOT / "recipes" / "theorem"))
     from theorem import first_transitions
@@ -128,6 +130,20 @@ def test_theorem_recipe_sweeps_m_and_n(pipeline: pathlib.Path) -> None:
     assert load_checkpoint(out / "models" / "m60_n48.pt")["summary"]["trajectories"] == 2
     assert (out / "theorem.png").is_file() and "| m | 60 | 48 |" in (
         out / "theorem.md").read_text()
+    # a later sitting without the models goes on from points.json: nothing is retrained
+    csv_before = (out / "theorem.csv").read_text()
+    shutil.rmtree(out / "models")
+    _run("theorem/theorem.py", "--config-name", "flat-go2", "ms=[60,300]",
+         "fixed_n=48", "fixed_m=300", "ns=[40,48]", *common)
+    assert (out / "theorem.csv").read_text() == csv_before
+    assert not any((out / "models").iterdir())
+    points = json.loads((out / "points.json").read_text())
+    assert sorted(points["points"]) == ["m300_n40", "m300_n48", "m60_n48"]
+    with pytest.raises(subprocess.CalledProcessError) as refused:  # other settings: refused
+        subprocess.run([sys.executable, str(ROOT / "recipes" / "theorem" / "theorem.py"),
+                        "--config-name", "flat-go2", "ms=[60]", "fixed_n=48", "ns=[]",
+                        *common, "train.lr=0.002"], check=True, capture_output=True, text=True)
+    assert "measured with other settings (['train'] differ)" in refused.value.stderr
     data = TrajectoryDataset.load(pipeline / "data" / "initial")
     ids = torch.arange(data.num_trajectories)
     assert len(first_transitions(data, ids, 31)) == 2  # 30 transitions per trajectory

@@ -9,7 +9,10 @@ the first m transitions of a seeded order of D(0)'s training trajectories (whole
 trajectories), with latent dimension n, and measures E_pre(k) on the held-out D(0)
 trajectories (Section 4.1's units). Every point takes the same number of gradient steps
 (``train.epochs`` x ``train.minibatches_per_epoch``), so a smaller m is not also trained
-less. Resumable: each model is saved in ``out_dir/models/``. Writes ``theorem.csv``,
+less. Resumable: each model is saved in ``out_dir/models/`` (ignored by git), and each
+measured point in ``out_dir/points.json`` with the settings and the dataset it was measured
+with (committed beside the figures, so a later sitting without the models goes on from the
+points already measured; resuming with other settings is refused). Writes ``theorem.csv``,
 ``theorem.md`` and ``theorem.png`` (E_pre(1) and E_pre(15) against m, and against n).
 """
 
@@ -23,12 +26,17 @@ import time
 import hydra
 import matplotlib
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from tkoop.atomic import atomic_open, savefig_atomic, write_text_atomic  # noqa: E402
+from tkoop.atomic import (  # noqa: E402
+    atomic_open,
+    savefig_atomic,
+    write_json_atomic,
+    write_text_atomic,
+)
 from tkoop.data import TrajectoryDataset  # noqa: E402
 from tkoop.errors import TkoopConfigError  # noqa: E402
 from tkoop.methods import (  # noqa: E402
@@ -62,6 +70,33 @@ def points(cfg: DictConfig, available: int) -> list[tuple[str, int, int]]:
             + [("n", fixed_m, int(n)) for n in cfg.ns])
 
 
+# config keys that change no E_pre: a resumed sweep may differ in these (and in the sweeps'
+# lists: a point is named by its m and n)
+FREE_KEYS = ("progress", "threads", "out_dir", "hydra", "ms", "ns", "fixed_m", "fixed_n",
+             "dataset")
+
+
+def measured_points(path: pathlib.Path, settings: dict) -> dict[str, dict]:
+    """The points recorded in ``points.json`` ({"m<m>_n<n>": row}), after checking that
+    they were measured with ``settings`` (the config without :data:`FREE_KEYS`, and the
+    dataset's chunk hashes)."""
+    if not path.is_file():
+        return {}
+    try:
+        saved = json.loads(path.read_text())
+        recorded_settings, recorded = saved["settings"], saved["points"]
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise TkoopConfigError(f"{path} is not a theorem check's points file ({error}): "
+                               "delete it to measure every point again") from error
+    changed = sorted(k for k in set(recorded_settings) | set(settings)
+                     if recorded_settings.get(k) != settings.get(k))
+    if changed:
+        raise TkoopConfigError(f"{path} holds points measured with other settings ({changed} "
+                               "differ): use another out_dir, or delete it (and models/) to "
+                               "measure again")
+    return recorded
+
+
 @hydra.main(config_path="config", config_name="flat-g1", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     torch.set_num_threads(int(cfg.threads))
@@ -76,9 +111,17 @@ def main(cfg: DictConfig) -> None:
     state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
     available = int((torch.bincount(dataset.rows.get("traj_id"))[train_ids] - 1).sum())
     method_cfg = MethodConfig(**cfg.model)
+    settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
+                if k not in FREE_KEYS}
+    settings["dataset_chunks"] = [c["sha256"] for c in dataset.meta.chunks]
+    recorded = measured_points(out / "points.json", settings)
     rows = []
     for sweep, m, n in points(cfg, available):
-        path = out / "models" / f"m{m}_n{n}.pt"
+        name = f"m{m}_n{n}"
+        if name in recorded:  # measured in an earlier call, maybe in another checkout
+            rows.append({"sweep": sweep, **recorded[name]})
+            continue
+        path = out / "models" / f"{name}.pt"
         start = time.perf_counter()
         if path.is_file():
             model = load_model(load_checkpoint(path))
@@ -95,8 +138,9 @@ def main(cfg: DictConfig) -> None:
                 "m": m, "n": n, "trajectories": len(ids), "epochs": result.epochs,
                 "final_loss": result.history[-1]["loss"]}))
         epre = kstep_prediction_error(model.eval(), held_out, ks=tuple(cfg.ks))
-        rows.append({"sweep": sweep, "m": m, "n": n,
-                     **{f"E_pre({k})": v for k, v in epre.items()}})
+        recorded[name] = {"m": m, "n": n, **{f"E_pre({k})": v for k, v in epre.items()}}
+        rows.append({"sweep": sweep, **recorded[name]})
+        write_json_atomic(out / "points.json", {"settings": settings, "points": recorded})
         print(f"{sweep}: m {m}, n {n}: E_pre(1) {epre[1]:.4f}, E_pre(15) {epre[15]:.4f} "
               f"({time.perf_counter() - start:.0f} s)", flush=True)
     write_outputs(rows, list(cfg.ks), out, f"{cfg.suite} ({cfg.scale} scale)")
