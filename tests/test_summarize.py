@@ -44,6 +44,14 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
     assert [c.strip() for c in dkuc.strip("|").split("|")][1:4] == [
         "", "145.0 ± 7.1 (115.7)", "145.0 (115.7) over 1 of 2 suites"]
     assert (tmp_path / "summary.csv").is_file()
+    # each suite's targets follow the table, with the suite's why.md where there is one
+    assert "### flat-go2: targets (plain protocol, mean over seeds 0, 1)" in text
+    assert "192.0 against 185.6: **met**" in text and "Pairs in the paper's order: 1 of 1" in text
+    assert "180.0 against 191.4: **not met, 1.4 steps short of 181.4**" in text
+    (tmp_path / "flat-a1" / "cpu" / "why.md").write_text("Flat-A1 is short because X.\n")
+    text = summarize_suites(tmp_path)
+    assert text.index("short of 181.4") < text.index("Flat-A1 is short because X.") < text.index(
+        "### flat-go2")
     per_seed = summarize(tmp_path / "flat-go2" / "cpu")
     line = next(row for row in per_seed.splitlines() if row.startswith("| incremental"))
     assert "190.0 [188.0, 191.0]" in line and "192.0 ± 2.8" in line and "185.6" in line

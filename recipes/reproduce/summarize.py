@@ -172,7 +172,8 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
     """Table 1's layout over the suites present under ``root`` (``<suite>/<scale>/seed*/``):
     T_sur and E_JrPE of each method per suite (plain protocol, held-out references; one seed:
     its 95 % bootstrap interval, several: mean ± sd over seeds), the average over those
-    suites, and the paper's values of the same suites (Tables 6-12) beside them."""
+    suites, and the paper's values of the same suites (Tables 6-12) beside them; then each
+    suite's targets (:func:`targets`) with its hand-written ``why.md``, if any."""
     suites = {}
     for folder in sorted(root.glob(f"*/{scale}")):
         runs = _seed_runs(folder)
@@ -224,6 +225,16 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
           + ", ".join(f"{s} {n}" for s, n in seeds.items()) + ".", "",
           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     md += ["| " + " | ".join(line) + " |" for line in lines]
+    md += ["", "## Targets per suite", "",
+           f"Checked by `summarize.py` from each suite's `{scale}/seed*/metrics.json`; where a "
+           f"target is missed, the why is the suite's own note (`<suite>/{scale}/why.md`, "
+           "written from its README's measurements)."]
+    for suite, runs in suites.items():
+        checked = targets(suite, {int(r["seed"]): r for r in runs})
+        md += [line.replace("## Targets", f"### {suite}: targets", 1) for line in checked]
+        why = root / suite / scale / "why.md"
+        if why.is_file():
+            md += ["", why.read_text().strip()]
     text = "\n".join(md) + "\n"
     (root / "summary.md").write_text(text)
     with open(root / "summary.csv", "w", newline="") as handle:
