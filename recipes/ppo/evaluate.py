@@ -22,6 +22,7 @@ import pathlib
 
 import torch
 
+from tkoop.data.dataset import file_sha256
 from tkoop.rl.ppo import evaluate_walking, load_walking_policy, make_env
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -53,7 +54,9 @@ def main(argv: list[str] | None = None) -> dict:
     env.close()
     path = pathlib.Path(args.checkpoint).resolve()
     shown = path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
-    result.update(checkpoint=str(shown), frames=blob.get("frames"), robot=env_cfg["robot"],
+    # the hash ties the figures to the file, whatever it is later renamed or moved to
+    result.update(checkpoint=str(shown), checkpoint_sha256=file_sha256(path),
+                  frames=blob.get("frames"), robot=env_cfg["robot"],
                   terrain=env_cfg.get("terrain", "flat"), standing=args.standing)
     print(json.dumps(result))
     return result
