@@ -1,10 +1,14 @@
 """Humanoid data with joints the PD holds still: normalisation, training and the MPC stay
-finite and sane (H1, 45-dim state; the walking policy will drive the legs only)."""
+finite and sane (H1, 45-dim state, and G1, 53-dim: the walking policies drive the legs
+only). G1 runs with Menagerie's stiff gains (spec ``g1``), which stand on the PD alone; the
+suites' ``g1_isaaclab`` gains do not (robots fall within these 60 steps, measured), and
+both specs have the same joints, state layout and held-joint targets."""
 
 from __future__ import annotations
 
 import pathlib
 
+import pytest
 import torch
 from tensordict import TensorDict
 
@@ -16,14 +20,17 @@ from tkoop.tracking import model_controller
 from tkoop.training import TrainConfig, train_world_model
 
 ROBOTS, STEPS = 8, 60
+HUMANOIDS = {"h1": (45, 19), "g1": (53, 23)}  # state dim (2 J + 7), joints
+HELD = ("shoulder", "elbow", "wrist", "torso", "waist")  # joints the policies leave to the PD
 
 
-def _h1_standing_data(path: pathlib.Path) -> tuple[TrajectoryDataset, LeggedEnv, list[int]]:
-    """H1 on the PD: leg targets jittered around the pose, arms and torso held at q0."""
-    env = LeggedEnv("h1", num_envs=ROBOTS, seed=0)
+def _standing_data(path: pathlib.Path, robot: str
+                   ) -> tuple[TrajectoryDataset, LeggedEnv, list[int]]:
+    """A humanoid on the PD: leg targets jittered around the pose, arms, waist or torso held
+    at q0."""
+    env = LeggedEnv(robot, num_envs=ROBOTS, seed=0)
     spec = env.spec
-    held = [i for i, name in enumerate(spec.joints)
-            if any(part in name for part in ("shoulder", "elbow", "torso"))]
+    held = [i for i, name in enumerate(spec.joints) if any(part in name for part in HELD)]
     legs = [i for i in range(len(spec.joints)) if i not in held]
     q0 = torch.tensor(spec.default_pose, dtype=torch.float32)
     generator = torch.Generator().manual_seed(0)
@@ -37,16 +44,18 @@ def _h1_standing_data(path: pathlib.Path) -> tuple[TrajectoryDataset, LeggedEnv,
         td = env.step(td.set("action", action))["next"]
     rows = TensorDict(state=torch.stack(states, 1), action=torch.stack(actions, 1),
                       command=torch.zeros(ROBOTS, STEPS, 4), batch_size=[ROBOTS, STEPS])
-    meta = DatasetMeta(kind="initial", robot="h1", terrain="flat",
+    assert not td["done"].any(), f"a {robot} fell on the PD: the data would not be standing"
+    meta = DatasetMeta(kind="initial", robot=robot, terrain="flat",
                        state_layout=env.layout.to_dict(), action_dim=len(spec.joints), seed=0)
     dataset = TrajectoryDataset.create(path, meta, rows[0, 0], capacity=rows.numel())
     dataset.extend(rows)
     return dataset, env, held
 
 
-def test_held_joints_get_the_floor_not_a_blow_up(tmp_path: pathlib.Path) -> None:
-    dataset, env, held = _h1_standing_data(tmp_path / "h1")
-    assert env.layout.dim == 45  # 2 J + 7: no orientation in a humanoid's state
+@pytest.mark.parametrize("robot", sorted(HUMANOIDS))
+def test_held_joints_get_the_floor_not_a_blow_up(tmp_path: pathlib.Path, robot: str) -> None:
+    dataset, env, held = _standing_data(tmp_path / robot, robot)
+    assert (env.layout.dim, len(env.spec.joints)) == HUMANOIDS[robot]  # no orientation in x
     state = dataset.rows.get("state").double()
     raw = state.std(0)
     # what the PD does (measured): the held joints move a fraction of a milliradian to a few
@@ -71,13 +80,16 @@ def test_held_joints_get_the_floor_not_a_blow_up(tmp_path: pathlib.Path) -> None
     env.close()
 
 
-def test_training_and_the_mpc_stay_finite_on_held_joints(tmp_path: pathlib.Path) -> None:
-    dataset, env, held = _h1_standing_data(tmp_path / "h1")
+@pytest.mark.parametrize("robot", sorted(HUMANOIDS))
+def test_training_and_the_mpc_stay_finite_on_held_joints(tmp_path: pathlib.Path,
+                                                         robot: str) -> None:
+    dataset, env, held = _standing_data(tmp_path / robot, robot)
     cfg = MethodConfig(latent_dim=60, hidden=32, blocks=1)
     stats = dataset_statistics(dataset)
-    horizon = env.spec.horizon  # 24 for H1 (Table 5)
+    horizon = env.spec.horizon  # Table 5: 24 for H1, 16 for G1
+    assert horizon == {"h1": 24, "g1": 16}[robot]
     result = train_world_model(
-        lambda: build_model("incremental", 45, 19, cfg, stats),
+        lambda: build_model("incremental", *HUMANOIDS[robot], cfg, stats),
         lambda model: build_loss("incremental", model, cfg), dataset, horizon,
         TrainConfig(epochs=2, batch_size=16, minibatches_per_epoch=10), progress=False)
     losses = [h["loss"] for h in result.history]
