@@ -33,9 +33,10 @@ def _clarabel(mpc, z0, x_ref, lower, upper):
 
 
 # default: float32 ADMM + float64 polish; full float64; a float32 phase cut short so that
-# every row goes through the float64 fallback
+# every row goes through the float64 fallback; the default on the Jacobi-scaled problem
 SOLVER_MODES = {"mixed": {}, "float64": {"mixed_precision": False},
-                "fallback": {"fast_iter": 20, "check_every": 20}}
+                "fallback": {"fast_iter": 20, "check_every": 20},
+                "jacobi": {"scaling": "jacobi"}}
 
 
 @pytest.mark.parametrize("mode", SOLVER_MODES)

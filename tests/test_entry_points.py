@@ -59,3 +59,20 @@ def test_evaluation_scale_benchmark_prints_json_last() -> None:
     sweeps = [(r["sweep"], r["value"]) for r in result["rows"]]
     assert sweeps == [("robots", 4), ("robots", 8), ("n", 484), ("n", 584), ("H", 8), ("H", 24)]
     assert result["rows"][0]["ratio"] == 1.0 and result["paper_evaluation_hours_3000x200x3"] > 0
+
+
+def test_mpc_conditioning_benchmark_prints_json_last_and_every_solver_agrees() -> None:
+    """The humanoid-like QP (B's columns at Flat-G1's strengths, held joints a point box):
+    plain and Jacobi-scaled, with and without eliminating the held inputs, all solve every
+    row and equal Clarabel; scaling lowers the condition number and the iterations."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "mpc_conditioning.py"),
+                          "--batch", "4", "--cvx-rows", "1", "--threads", "1"],
+                         check=True, capture_output=True, text=True, timeout=600).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    rows = {row["solver"]: row for row in result["rows"]}
+    assert set(rows) == {"plain", "plain, eliminated", "jacobi", "jacobi, eliminated"}
+    for row in rows.values():
+        assert row["solved_share"] == 1.0 and row["deviation_vs_clarabel"] < 1e-5, row
+    assert rows["jacobi"]["condition_number"] < rows["plain"]["condition_number"] / 100
+    assert rows["jacobi, eliminated"]["iterations"] < rows["plain"]["iterations"]
+    assert result["ratio"] > 0

@@ -113,6 +113,61 @@ def test_per_row_bounds_match_clarabel_and_their_gradient_finite_differences() -
     assert active >= 3  # the boxes bind: the check covers non-zero bound gradients
 
 
+def test_ill_conditioned_inputs_and_held_joints_match_clarabel() -> None:
+    """A humanoid's MPC in small: inputs of very different strength (B's columns 8, 0.05
+    and 1: a Hessian conditioned beyond 1e5) and one input whose box is a point in every row
+    (a PD-held joint), another a point in one row only. Plain and Jacobi-scaled ADMM both
+    equal Clarabel row by row, the held input sits exactly at its value (it is eliminated:
+    one reduced solver, built once), the KKT residual is the original problem's, and
+    scaling takes fewer iterations. The gradient through the scaled, reduced solve matches
+    central differences."""
+    m = 3
+    A, _, z0, x_ref = _problem(7, batch=4)
+    g = torch.Generator().manual_seed(8)
+    B = torch.randn(N, m, generator=g, dtype=torch.float64) * torch.tensor(
+        [8.0, 0.05, 1.0], dtype=torch.float64)
+    ones = torch.ones(NX, dtype=torch.float64)
+    weights = dict(Q=ones, R=1e-3 * torch.ones(m, dtype=torch.float64), F=ones)
+    lo = torch.tensor([[-0.3, -1.0, 0.2]] * 4, dtype=torch.float64)
+    hi = torch.tensor([[0.3, 1.0, 0.2]] * 4, dtype=torch.float64)
+    lo[1, 0] = hi[1, 0] = 0.1  # a point box in one row only: stays in the reduced problem
+    wide = 10 * torch.ones(m, dtype=torch.float64)
+    plans, iterations, condition = {}, {}, {}
+    for scaling in ("none", "jacobi"):
+        mpc = LinearMPC(A, B, NX, H, weights["Q"], weights["R"], weights["F"], -wide, wide,
+                        scaling=scaling, max_iter=20000)
+        plans[scaling] = mpc.solve(z0, x_ref, u_min=lo, u_max=hi)
+        solution = mpc.solver.last_solution
+        iterations[scaling] = solution.iterations
+        condition[scaling] = mpc.solver.condition_number  # the problem ADMM iterates on
+        assert bool(solution.solved.all()), scaling
+        assert len(mpc.solver._reduced) == 1  # eliminated: one solver of the free entries
+        assert torch.equal(plans[scaling][:, :, 2], torch.full((4, H), 0.2, dtype=torch.float64))
+        assert torch.equal(plans[scaling][1, :, 0], torch.full((H,), 0.1, dtype=torch.float64))
+    assert condition["none"] > 1e5 and condition["jacobi"] < condition["none"] / 10, condition
+    for b in range(4):
+        row = solve_mpc(A, B, z0[b:b + 1], x_ref[b:b + 1], **weights, u_min=lo[b],
+                        u_max=hi[b], backend="cvxpy")
+        for scaling, plan in plans.items():
+            assert (plan[b:b + 1] - row).abs().max() <= 1e-6, (scaling, b)
+    assert iterations["jacobi"] < iterations["none"], iterations
+    # gradient of a weighted sum of the plan with respect to the initial latent state
+    mpc = LinearMPC(A, B, NX, H, weights["Q"], weights["R"], weights["F"], -wide, wide,
+                    scaling="jacobi", kkt_tol=1e-10)
+    z = z0.clone().requires_grad_(True)
+    weight = torch.linspace(0.5, 1.5, 4 * H * m, dtype=torch.float64).reshape(4, H, m)
+    (mpc.solve(z, x_ref, u_min=lo, u_max=hi) * weight).sum().backward()
+    eps = 1e-6
+    for b, j in ((0, 0), (2, 3), (3, 9)):
+        plus, minus = z0.clone(), z0.clone()
+        plus[b, j] += eps
+        minus[b, j] -= eps
+        numeric = float(((mpc.solve(plus, x_ref, u_min=lo, u_max=hi)
+                          - mpc.solve(minus, x_ref, u_min=lo, u_max=hi)) * weight).sum()) / (
+            2 * eps)
+        assert float(z.grad[b, j]) == pytest.approx(numeric, rel=1e-4, abs=1e-6)
+
+
 def test_unconverged_solves_are_counted_and_feasible() -> None:
     """With too few iterations the solver misses the KKT test: the rows are flagged and
     counted, and the returned plan still lies in the box (the stated fallback)."""

@@ -391,10 +391,13 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     assert (metrics["suite"], metrics["robot"]) == ("flat-h1", "h1")
     assert metrics["eps_fail"] == pytest.approx(0.15)
     assert metrics["settings"]["tracking"]["horizon"] == 24
+    assert metrics["settings"]["control"]["qp_scaling"] == "jacobi"
     for row in ("incremental", "dkuc", "replay"):
         plain = metrics["rows"][row]["tracking"]["0.0"]
         assert 0 < plain["T_sur"] <= 60, (row, plain["T_sur"])
         assert all(v == v for v in (plain["E_JrPE"], plain["E_JrAE"])), (row, plain)  # no NaN
+        if row != "replay":  # the scaled solve with the held joints eliminated converges
+            assert plain["qp_unconverged_share"] == 0.0, (row, plain)
 
 
 def test_clip_rows_that_are_not_run_are_refused_before_the_work(tmp_path, data_dir) -> None:

@@ -87,6 +87,7 @@ class ControllerSpec:
     Q: float = 1.0
     R: float = 1e-3
     S: float = 0.0
+    qp_scaling: str = "none"
     nndm: dict | None = None
     fixed: Callable | None = None
 
@@ -97,7 +98,8 @@ class ControllerSpec:
             raise TkoopConfigError("a ControllerSpec needs method and model, or fixed")
         return model_controller(self.method, self.model, torch.as_tensor(env.robot.u_min),
                                 torch.as_tensor(env.robot.u_max), self.horizon, Q=self.Q,
-                                R=self.R, S=self.S, nndm=self.nndm, seed=seed)
+                                R=self.R, S=self.S, nndm=self.nndm, seed=seed,
+                                qp_scaling=self.qp_scaling)
 
 
 @dataclass

@@ -128,6 +128,7 @@ class ControlConfig:
     nndm_candidates: int = 32
     nndm_horizon: int = 8
     nndm_iterations: int = 1
+    qp_scaling: str = "none"  # the box-QP solver's (tkoop.control.box_qp): none | jacobi
 
 
 NORMALIZATIONS = ("current", "initial")
@@ -185,7 +186,7 @@ class SuiteRunner:
         """The MPC of ``model`` with this runner's weights, or the fixed ``controller``."""
         c = self.control
         return ControllerSpec(method=self.method, model=model, horizon=self.tracking.horizon,
-                              Q=c.Q, R=c.R, S=c.S, fixed=controller,
+                              Q=c.Q, R=c.R, S=c.S, qp_scaling=c.qp_scaling, fixed=controller,
                               nndm={"num_candidates": c.nndm_candidates,
                                     "horizon": c.nndm_horizon,
                                     "iterations": c.nndm_iterations})
@@ -267,7 +268,8 @@ class SuiteRunner:
                 control = self._learned_control(cost, cfg)
                 recorder = DemonstrationRecorder(model_controller(
                     self.method, model.eval(), loss.u_min, loss.u_max, self.tracking.horizon,
-                    Q=control.Q, R=control.R, S=control.S), expert, self.action_dim)
+                    Q=control.Q, R=control.R, S=control.S, qp_scaling=control.qp_scaling),
+                    expert, self.action_dim)
                 out = self.track(None, self.suite.increment_refs, controller=recorder,
                                  one_batch=True)
                 demos = demos.cat(recorder.demonstrations(out["per_robot"]["T_sur"],

@@ -139,10 +139,11 @@ class mpc_controller:  # lower case: used like the function it was
 
 def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
                      u_max: torch.Tensor, horizon: int, Q: float, R: float,
-                     nndm: dict | None = None, seed: int = 0, S: float = 0.0) -> Callable:
+                     nndm: dict | None = None, seed: int = 0, S: float = 0.0,
+                     qp_scaling: str = "none") -> Callable:
     """The MPC of a trained model: Eq. 5 for the Koopman models (DKAC through its virtual
     input, DKRL per cluster), sampling MPC for NNDM (``nndm``: num_candidates, horizon,
-    iterations)."""
+    iterations). ``qp_scaling``: the box-QP solver's (:class:`tkoop.control.BoxQP`)."""
     from tkoop.control.policy import KoopmanMPCPolicy
     from tkoop.control.sampling import SamplingMPCPolicy
     from tkoop.methods import method_spec
@@ -152,7 +153,8 @@ def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
         policy = SamplingMPCPolicy(model, int(nndm.pop("horizon", 8)), u_min, u_max, Q=Q, R=R,
                                    seed=seed, **nndm)
     else:
-        policy = KoopmanMPCPolicy(model, horizon, u_min, u_max, Q=Q, R=R, S=S)
+        policy = KoopmanMPCPolicy(model, horizon, u_min, u_max, Q=Q, R=R, S=S,
+                                  solver_options={"scaling": qp_scaling})
     return mpc_controller(policy)
 
 

@@ -15,6 +15,21 @@ gradient pointing outward on active ones) to ``kkt_tol``. The KKT test is the ac
 criterion, so float32 never decides the answer: rows it cannot settle continue in float64
 with OSQP's primal/dual residual stop and the dual-based polish.
 
+Scaling. ``scaling="jacobi"`` runs all of the above on the equilibrated problem in
+v = D^{-1} U with D = diag(H)^{-1/2}: D H D has a unit diagonal and the box stays a box,
+[l / D, u / D]; U = D v is clamped back into [l, u] (a few ulps), and the KKT residual
+reported is the original problem's. ADMM's rate depends on the Hessian's conditioning, and
+an MPC whose inputs act with very different strengths (a humanoid's hips against its
+ankles, 0.05 to 11 in B's column norms on Flat-G1) has a Hessian conditioned at 1e7, where
+ADMM stalls; Jacobi scaling brings it to 1e4 (OSQP scales by default for this reason, with
+Ruiz equilibration). ``"none"`` (the default) iterates on H itself.
+
+Fixed inputs. Entries whose box is a point in every row (a humanoid's PD-held joints,
+whose reference range is their default target) are eliminated before iterating: with
+U_X = b fixed, the rest solves min 1/2 U_F^T H_FF U_F + (q_F + H_FX b)^T U_F, a smaller
+problem (Flat-G1: 192 of 368 inputs free) whose solver is built once per fixed set
+(``eliminate_fixed=False``: iterate on them too, as before).
+
 Unconverged rows. A row that still misses the KKT test after ``max_iter`` float64
 iterations is returned as the better (by KKT residual) of its ADMM iterate z and its
 polished point; both lie in the box, so the answer is always a feasible input sequence.
@@ -31,6 +46,8 @@ from dataclasses import dataclass
 import torch
 
 from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
+
+SCALINGS = ("none", "jacobi")
 
 
 @dataclass
@@ -56,8 +73,10 @@ class BoxQP:
                  rho: float | None = None, alpha: float = 1.6, eps_abs: float = 1e-7,
                  eps_rel: float = 1e-7, max_iter: int = 4000, kkt_tol: float = 1e-6,
                  regularization: float = 0.0,
-                 mixed_precision: bool = True, fast_iter: int = 1000, check_every: int = 20
-                 ) -> None:
+                 mixed_precision: bool = True, fast_iter: int = 1000, check_every: int = 20,
+                 scaling: str = "none", eliminate_fixed: bool = True) -> None:
+        if scaling not in SCALINGS:
+            raise TkoopConfigError(f"unknown scaling {scaling!r}; choose one of {SCALINGS}")
         d = hessian.shape[0]
         if hessian.shape != (d, d):
             raise TkoopConfigError(f"the Hessian must be square, got {tuple(hessian.shape)}")
@@ -80,6 +99,15 @@ class BoxQP:
                 f"the MPC Hessian is rank deficient (eigenvalues in [{lam_min:.3g}, "
                 f"{lam_max:.3g}]): the inputs are not all determined by the cost. Use R > 0, "
                 f"or pass regularization=eps to add eps I")
+        # the problem as given (the KKT residual reported), then the one ADMM iterates on
+        self.original_hessian, self.original_lower, self.original_upper = hessian, lower, upper
+        self.scale: torch.Tensor | None = None  # D: U = D v
+        if scaling == "jacobi":
+            self.scale = torch.diagonal(hessian).rsqrt()
+            hessian = self.scale[:, None] * hessian * self.scale[None, :]
+            lower, upper = lower / self.scale, upper / self.scale
+            eig = torch.linalg.eigvalsh(hessian)
+            lam_min, lam_max = float(eig[0]), float(eig[-1])
         self.hessian, self.lower, self.upper = hessian, lower, upper
         self.rho = rho or math.sqrt(lam_min * lam_max)
         self.alpha, self.eps_abs, self.eps_rel = alpha, eps_abs, eps_rel
@@ -90,10 +118,16 @@ class BoxQP:
         wide = hessian.dtype == torch.float64
         self.working_dtype = torch.float32 if (mixed_precision and wide) else hessian.dtype
         self.fast_iter, self.check_every = fast_iter, check_every
+        # a reduced problem's solver takes the same options (its own rho)
+        self._options = dict(rho=rho, alpha=alpha, eps_abs=eps_abs, eps_rel=eps_rel,
+                             max_iter=max_iter, kkt_tol=kkt_tol, mixed_precision=mixed_precision,
+                             fast_iter=fast_iter, check_every=check_every, scaling=scaling)
+        self._reduced: dict[bytes, BoxQP] = {}  # fixed set -> solver of the free entries
+        self.eliminate_fixed = eliminate_fixed
         self.last_iterations = 0  # ADMM iterations of the last solve (both phases)
         self.last_solution: BoxQPSolution | None = None  # of the last solve
         self.diag = torch.diagonal(hessian).clone()
-        self.condition_number = lam_max / lam_min
+        self.condition_number = lam_max / lam_min  # of the problem ADMM iterates on
 
     # ------------------------------------------------------------------------------------
     def solve(self, q: torch.Tensor, warm_start: torch.Tensor | None = None,
@@ -114,10 +148,20 @@ class BoxQP:
             raise TkoopConfigError(f"q must be (N, {self.hessian.shape[0]}), got {tuple(q.shape)}")
         if not torch.isfinite(q).all():
             raise TkoopDataError("the QP's linear term holds NaN or inf (NaN state or reference)")
-        lo = self.lower if lower is None else lower
-        hi = self.upper if upper is None else upper
-        if lower is not None and (lo > hi).any():
+        lo_given = self.original_lower if lower is None else lower
+        hi_given = self.original_upper if upper is None else upper
+        if lower is not None and (lo_given > hi_given).any():
             raise TkoopConfigError("lower > upper in the per-call bounds: the box is empty")
+        point = hi_given == lo_given
+        fixed = point if point.ndim == 1 else point.all(0)
+        if self.eliminate_fixed and bool(fixed.any()):
+            return self._solve_reduced(fixed, q, warm_start, dual, lo_given, hi_given)
+        q_given, D = q, self.scale
+        if D is not None:  # into the equilibrated coordinates v = U / D
+            q, lo, hi = q * D, lo_given / D, hi_given / D
+            warm_start = None if warm_start is None else warm_start / D
+        else:
+            lo, hi = lo_given, hi_given
         z = (torch.zeros_like(q) if warm_start is None else warm_start.clone()).clamp(lo, hi)
         w = torch.zeros_like(q) if dual is None else dual.clone()
         U, done, z, w, iterations = self._fast_phase(q, z, w, lo, hi, warm_start is not None)
@@ -134,10 +178,47 @@ class BoxQP:
             polished = polished.index_copy(0, rows, pol_r)
             iterations += extra
         x = torch.addmm(-(q @ self.inverse), z - w, self.rho * self.inverse)
+        if D is not None:
+            U = torch.minimum(torch.maximum(U * D, lo_given), hi_given)
         self.last_iterations = iterations
         self.last_solution = BoxQPSolution(
             U=U, dual=w, iterations=iterations, primal_residual=(x - z).abs().amax(-1),
-            kkt_residual=self.kkt_residual(U, q, lo, hi), polished=polished,
+            kkt_residual=self.kkt_residual(U, q_given, lo_given, hi_given), polished=polished,
+            kkt_tol=self.kkt_tol)
+        return self.last_solution
+
+    def _solve_reduced(self, fixed: torch.Tensor, q: torch.Tensor,
+                       warm_start: torch.Tensor | None, dual: torch.Tensor | None,
+                       lower: torch.Tensor, upper: torch.Tensor) -> BoxQPSolution:
+        """:meth:`solve` with the entries ``fixed`` (d,) at their point box in every row
+        eliminated (the module doc's "Fixed inputs")."""
+        n = q.shape[0]
+        lower, upper = lower.expand(n, -1), upper.expand(n, -1)
+        free = (~fixed).nonzero().squeeze(-1)
+        U = lower.clone()  # the fixed entries, exactly
+        hessian = self.original_hessian
+        if free.numel():
+            key = fixed.cpu().numpy().tobytes()
+            if key not in self._reduced:
+                self._reduced[key] = BoxQP(hessian[free][:, free], self.original_lower[free],
+                                           self.original_upper[free], **self._options)
+            sub = self._reduced[key]
+            q_free = q[:, free] + lower[:, fixed] @ hessian[fixed][:, free]
+            pick = (lambda t: None if t is None else t[:, free])
+            part = sub.solve(q_free, pick(warm_start), pick(dual), lower[:, free],
+                             upper[:, free])
+            U[:, free] = part.U
+            iterations, primal, polished = part.iterations, part.primal_residual, part.polished
+            w = torch.zeros_like(q)
+            w[:, free] = part.dual
+        else:
+            iterations, w = 0, torch.zeros_like(q)
+            primal = torch.zeros(n, dtype=q.dtype, device=q.device)
+            polished = torch.ones(n, dtype=torch.bool, device=q.device)
+        self.last_iterations = iterations
+        self.last_solution = BoxQPSolution(
+            U=U, dual=w, iterations=iterations, primal_residual=primal,
+            kkt_residual=self.kkt_residual(U, q, lower, upper), polished=polished,
             kkt_tol=self.kkt_tol)
         return self.last_solution
 
@@ -167,7 +248,7 @@ class BoxQP:
                     row_hi = hi if hi.ndim == 1 else hi[rows]
                     U_r = self._polish_active(at_low[rows], at_up[rows],
                                               q[rows], row_lo, row_hi)
-                    ok = self.kkt_residual(U_r, q[rows], row_lo, row_hi) <= self.kkt_tol
+                    ok = self._kkt(U_r, q[rows], row_lo, row_hi) <= self.kkt_tol
                     U[rows[ok]] = U_r[ok]
                     done[rows[ok]] = True
                     if bool(done.all()):
@@ -206,19 +287,15 @@ class BoxQP:
     def kkt_residual(self, U: torch.Tensor, q: torch.Tensor, lower: torch.Tensor | None = None,
                      upper: torch.Tensor | None = None) -> torch.Tensor:
         """Max violation of: l <= U <= u; g_i = 0 where l < U_i < u; g_i >= 0 at l; g_i <= 0
-        at u (g = H U + q), relative to the gradient's scale. (N,)"""
-        lower = self.lower if lower is None else lower
-        upper = self.upper if upper is None else upper
-        g = U @ self.hessian + q
-        scale = 1.0 + q.abs().amax(-1, keepdim=True)
-        span = (upper - lower).clamp_min(1e-12)
-        at_low = (U - lower) <= 1e-9 * span
-        at_up = (upper - U) <= 1e-9 * span
-        violation = torch.where(at_low & ~at_up, (-g).clamp_min(0), g.abs())
-        violation = torch.where(at_up & ~at_low, g.clamp_min(0), violation)
-        violation = torch.where(at_low & at_up, torch.zeros_like(g), violation)
-        infeasible = (lower - U).clamp_min(0) + (U - upper).clamp_min(0)
-        return ((violation / scale).amax(-1)).maximum((infeasible / span).amax(-1))
+        at u (g = H U + q), relative to the gradient's scale, for the problem as given. (N,)"""
+        lower = self.original_lower if lower is None else lower
+        upper = self.original_upper if upper is None else upper
+        return _kkt_violation(self.original_hessian, U, q, lower, upper)
+
+    def _kkt(self, U: torch.Tensor, q: torch.Tensor, lower: torch.Tensor,
+             upper: torch.Tensor) -> torch.Tensor:
+        """:meth:`kkt_residual` of the problem ADMM iterates on (the acceptance test)."""
+        return _kkt_violation(self.hessian, U, q, lower, upper)
 
     def _polish(self, z: torch.Tensor, w: torch.Tensor, q: torch.Tensor, lower: torch.Tensor,
                 upper: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -226,7 +303,7 @@ class BoxQP:
         y = self.rho * w  # y < 0: lower bound active, y > 0: upper bound active
         tol = 1e-9 * (1.0 + y.abs().amax(-1, keepdim=True))
         x = self._polish_active(y < -tol, y > tol, q, lower, upper)
-        better = self.kkt_residual(x, q, lower, upper) <= self.kkt_residual(z, q, lower, upper)
+        better = self._kkt(x, q, lower, upper) <= self._kkt(z, q, lower, upper)
         return torch.where(better[:, None], x, z), better
 
     def _polish_active(self, at_low: torch.Tensor, at_up: torch.Tensor, q: torch.Tensor,
@@ -236,6 +313,21 @@ class BoxQP:
         fixed = at_low | at_up
         x_fixed = torch.where(at_low, lower, torch.where(at_up, upper, torch.zeros_like(q)))
         return active_set_solve(self.hessian, self.hessian_inverse, fixed, x_fixed, q)
+
+
+def _kkt_violation(hessian: torch.Tensor, U: torch.Tensor, q: torch.Tensor,
+                   lower: torch.Tensor, upper: torch.Tensor) -> torch.Tensor:
+    """:meth:`BoxQP.kkt_residual` for a given Hessian."""
+    g = U @ hessian + q
+    scale = 1.0 + q.abs().amax(-1, keepdim=True)
+    span = (upper - lower).clamp_min(1e-12)
+    at_low = (U - lower) <= 1e-9 * span
+    at_up = (upper - U) <= 1e-9 * span
+    violation = torch.where(at_low & ~at_up, (-g).clamp_min(0), g.abs())
+    violation = torch.where(at_up & ~at_low, g.clamp_min(0), violation)
+    violation = torch.where(at_low & at_up, torch.zeros_like(g), violation)
+    infeasible = (lower - U).clamp_min(0) + (U - upper).clamp_min(0)
+    return ((violation / scale).amax(-1)).maximum((infeasible / span).amax(-1))
 
 
 def _padded_block(matrix: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:

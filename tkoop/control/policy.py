@@ -41,7 +41,8 @@ class KoopmanMPCPolicy(nn.Module):
 
     def __init__(self, model: KoopmanModel, horizon: int, u_min: torch.Tensor,
                  u_max: torch.Tensor, *, Q=1.0, R=1e-3, F=None, S=0.0, warm_start: bool = True,
-                 regularization: float = 0.0, on_unconverged: str = "fallback") -> None:
+                 regularization: float = 0.0, on_unconverged: str = "fallback",
+                 solver_options: dict | None = None) -> None:
         super().__init__()
         if on_unconverged not in ("fallback", "raise"):
             raise TkoopConfigError(f"on_unconverged must be 'fallback' or 'raise', got "
@@ -54,17 +55,18 @@ class KoopmanMPCPolicy(nn.Module):
         self.u_max = torch.as_tensor(u_max, dtype=torch.float64, device=self.device)
         F = Q if F is None else F
         n = model.state_dim
+        options = dict(solver_options or {})  # tkoop.control.BoxQP's, e.g. scaling="jacobi"
         if isinstance(model, LocalKoopmanModel):
             A_k, B_k = model.operators()
             self.mpcs = [LinearMPC(A_k[c].detach().double(), B_k[c].detach().double(), n,
                                    horizon, Q, R, F, self.u_min, self.u_max,
-                                   S=S, regularization=regularization)
+                                   S=S, regularization=regularization, **options)
                          for c in range(model.num_clusters)]
         else:
             A, B = model.operators()
             self.mpcs = [LinearMPC(A.detach().double(), B.detach().double(), n, horizon, Q, R,
                                    F, self.u_min, self.u_max, S=S,
-                                   regularization=regularization)]
+                                   regularization=regularization, **options)]
         self.smoothing = self.mpcs[0].condensed.smoothing
         self._warm: torch.Tensor | None = None
         self._last_action: torch.Tensor | None = None

@@ -13,4 +13,10 @@ datasets:
 model:
   latent_dim: 222
   nndm_hidden: 256
-
+control:
+  qp_scaling: jacobi         # the same QP (Eq. 5) solved on the Jacobi-scaled Hessian: the
+                             # humanoid MPC's inputs act with very different strengths (Flat-G1
+                             # T(0): Hessian conditioned at 1.6e7, plain ADMM left 72 % of the
+                             # QPs unconverged after 5000 iterations at 85 s a step for 1024
+                             # robots; scaled, with the PD-held joints eliminated: every QP
+                             # solved, 66 times faster; docs/diagnosis/humanoid-mpc.md)

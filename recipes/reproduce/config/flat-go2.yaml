@@ -97,6 +97,8 @@ control:
   nndm_candidates: 32        # random shooting (Nagabandi et al.)
   nndm_horizon: 8
   nndm_iterations: 1
+  qp_scaling: none           # the box-QP solver iterates on the Hessian itself (jacobi: on
+                             # D H D, D = diag(H)^-1/2; the same QP, the humanoids' setting)
 mpc_learning:                # rows incremental_learned_cost / incremental_control_aware:
   steps: 300                 # Ours' model with the MPC cost learned, or the model fine-tuned
   batch_size: 256            # (with Eq. 6 alongside), so that the MPC's first action
