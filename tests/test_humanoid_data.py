@@ -77,6 +77,13 @@ def test_held_joints_get_the_floor_not_a_blow_up(tmp_path: pathlib.Path, robot: 
     assert (1e-3 / stats["state_std"][joint_pos]).max() <= 1.0 + 1e-6
     _, stored_std = dataset.update_statistics()  # the statistics stored with the dataset
     torch.testing.assert_close(stored_std, stats["state_std"])
+    # the humanoid suites' floor, R-hat's noise std: a reference perturbed by its
+    # U(-0.05, 0.05) noise stays within sqrt(3) normalised units of it on every dimension
+    noise_std = 0.05 / 3 ** 0.5
+    raised = dataset_statistics(dataset, state_std_floor=noise_std)["state_std"]
+    torch.testing.assert_close(raised, raw.clamp_min(noise_std).float())
+    assert (0.05 / raised).max() <= 3 ** 0.5 + 1e-5
+    assert (raised[joint_pos][held] == torch.tensor(noise_std, dtype=torch.float32)).any()
     env.close()
 
 

@@ -47,8 +47,14 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     trained = get_robot_spec(ppo.env.robot)  # the datasets and tracking take its robot
     assert trained.failure_threshold(terrain) == eps_fail and trained.horizon == horizon
     assert trained.state_layout.dim == state_dim
-    if robot in ("h1", "g1"):  # legs-only actor with a gait clock (tkoop.envs.gait)
+    humanoid = robot in ("h1", "g1")
+    if humanoid:  # legs-only actor with a gait clock (tkoop.envs.gait)
         assert ppo.env.gait.period_s == 0.8 and ppo.policy.controlled_joints is not None
+    # the humanoids' PD-held joints: the normaliser's floor is R-hat's noise std, and the
+    # QP solver is Jacobi-scaled (docs/diagnosis/humanoid-mpc.md); the quadrupeds' as before
+    floor, scaling = (0.05 / 3 ** 0.5, "jacobi") if humanoid else (1e-3, "none")
+    assert cfg.model.state_std_floor == pytest.approx(floor, rel=1e-3)
+    assert cfg.control.qp_scaling == scaling
     assert cfg.datasets.config_name == suite
     assert data.initial.length == length and data.references.length == 500
     # the reproduction's eps_fail (null: the spec's Table 4 value), n(0), H, NNDM width

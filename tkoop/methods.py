@@ -27,7 +27,7 @@ from torch import nn
 from torchrl.objectives import LossModule
 
 from tkoop.data import TrajectoryDataset
-from tkoop.data.dataset import floored_std
+from tkoop.data.dataset import STD_FLOOR, floored_std
 from tkoop.errors import TkoopConfigError
 from tkoop.models import (
     ControlAffineKoopmanModel,
@@ -50,16 +50,20 @@ class MethodConfig:
     alpha: float = 0.1
     dkrl_clusters: int = 5
     loss_variant: str = "paper"  # or "released" (the authors' train.py)
+    # the least state std the normaliser divides by (data units): tkoop.data.STD_FLOOR, or
+    # the reference noise's std for the humanoids (recipes/reproduce/config/flat-g1.yaml)
+    state_std_floor: float = STD_FLOOR
 
 
-def dataset_statistics(dataset: TrajectoryDataset, traj_ids: torch.Tensor | None = None
-                       ) -> dict[str, torch.Tensor]:
-    """Mean / std of states, actions and normalised one-step state changes."""
+def dataset_statistics(dataset: TrajectoryDataset, traj_ids: torch.Tensor | None = None,
+                       state_std_floor: float = STD_FLOOR) -> dict[str, torch.Tensor]:
+    """Mean / std of states (the std at least ``state_std_floor``), actions and normalised
+    one-step state changes."""
     rows = dataset.rows
     if traj_ids is not None:
         rows = rows[torch.isin(rows.get("traj_id"), torch.as_tensor(traj_ids))]
     x, u, traj = rows.get("state").double(), rows.get("action").double(), rows.get("traj_id")
-    mean, std = x.mean(0), floored_std(x)
+    mean, std = x.mean(0), floored_std(x, state_std_floor)
     same = traj[1:] == traj[:-1]
     delta = ((x[1:] - x[:-1]) / std)[same]
     return {"state_mean": mean.float(), "state_std": std.float(),

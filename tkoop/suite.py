@@ -34,7 +34,7 @@ from tkoop.control.learning import (
     fit_through_mpc,
 )
 from tkoop.data import TrajectoryDataset, TrajectoryUnion
-from tkoop.data.dataset import floored_std
+from tkoop.data.dataset import STD_FLOOR, floored_std
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statistics
 from tkoop.metrics import kstep_prediction_error
@@ -96,11 +96,11 @@ class Suite:
 def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1,
                eval_references: int = 64, increment_references: int | None = None,
                increment_offsets: tuple[int, ...] = (0,), seed: int = 0,
-               eps_fail: float | None = None) -> Suite:
+               eps_fail: float | None = None, state_std_floor: float = STD_FLOOR) -> Suite:
     initial = TrajectoryDataset.load(initial_path)
     refs = TrajectoryDataset.load(references_path, robot=initial.meta.robot)
     train_ids, held_ids = initial.split_ids(held_out, seed=seed)
-    stats = dataset_statistics(initial, train_ids)
+    stats = dataset_statistics(initial, train_ids, state_std_floor)
     order = torch.randperm(refs.num_trajectories, generator=torch.Generator().manual_seed(seed))
     if eval_references >= refs.num_trajectories:
         raise TkoopDataError(f"{eval_references} evaluation references leave none of the "
@@ -167,7 +167,7 @@ class SuiteRunner:
               ) -> tuple[nn.Module, dict]:
         epochs = self.epoch_schedule[min(iteration, len(self.epoch_schedule) - 1)]
         train_cfg = replace(self.train_cfg, epochs=int(epochs))
-        stats = dataset_statistics(data, traj_ids)
+        stats = dataset_statistics(data, traj_ids, self.model_cfg.state_std_floor)
         if self.normalization == "initial":
             stats.update(state_mean=self.suite.normalizer.mean.clone(),
                          state_std=self.suite.normalizer.std.clone())

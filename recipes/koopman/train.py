@@ -69,10 +69,11 @@ def run(cfg: DictConfig) -> None:
     (out / "models").mkdir(parents=True, exist_ok=True)
     dataset = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.dataset))
     train_ids, held_ids = dataset.split_ids(cfg.held_out, seed=int(cfg.train.seed))
-    stats = dataset_statistics(dataset, train_ids)  # normalisation from the training split
+    method_cfg = MethodConfig(**cfg.model)
+    # normalisation from the training split
+    stats = dataset_statistics(dataset, train_ids, method_cfg.state_std_floor)
     held_out = dataset.trajectories(held_ids)
     state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
-    method_cfg = MethodConfig(**cfg.model)
     logger = None
     if cfg.logger.backend and writer:
         logger = get_logger(cfg.logger.backend, logger_name=str(out / "logs"),

@@ -41,7 +41,8 @@ def suite_of(cfg: DictConfig):
                       held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
                       increment_references=cfg.increment_references,
                       increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
-                      eps_fail=cfg.eps_fail)
+                      eps_fail=cfg.eps_fail,
+                      state_std_floor=float(cfg.model.state_std_floor))
 
 
 def finished_run_parser(doc: str, pushes: list[float], out: str) -> argparse.ArgumentParser:

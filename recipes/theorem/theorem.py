@@ -107,10 +107,11 @@ def main(cfg: DictConfig) -> None:
     order = train_ids[torch.randperm(len(train_ids),
                                      generator=torch.Generator().manual_seed(int(cfg.seed)))]
     held_out = dataset.trajectories(held_ids)
-    stats = dataset_statistics(dataset, train_ids)  # one normalisation for every point
+    method_cfg = MethodConfig(**cfg.model)
+    # one normalisation for every point
+    stats = dataset_statistics(dataset, train_ids, method_cfg.state_std_floor)
     state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
     available = int((torch.bincount(dataset.rows.get("traj_id"))[train_ids] - 1).sum())
-    method_cfg = MethodConfig(**cfg.model)
     settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
                 if k not in FREE_KEYS}
     settings["dataset_chunks"] = [c["sha256"] for c in dataset.meta.chunks]

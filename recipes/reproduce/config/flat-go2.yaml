@@ -56,6 +56,9 @@ model:
   alpha: 0.1
   dkrl_clusters: 5
   loss_variant: paper        # paper (Eq. 6) | released (the authors' train.py)
+  state_std_floor: 1.0e-3    # the least state std the normaliser divides by (data units; a
+                             # PD-held joint's std is near 1e-5 rad): binds on no quadruped
+                             # dimension; the humanoid configs raise it to R-hat's noise std
 train:
   epochs: [50, 40, 30]       # J(j) per iteration, the last repeating; halved on collapse.
                              # The authors' Go2 schedule 50/40/30/30 (their J(j) falls as D(j)

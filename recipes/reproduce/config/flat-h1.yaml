@@ -13,6 +13,16 @@ datasets:
 model:
   latent_dim: 214
   nndm_hidden: 256
+  state_std_floor: 0.028868  # 0.05 / sqrt(3): the std of R-hat's U(-0.05, 0.05) reference
+                             # noise (Section 4.1). Ours, not the paper's (whose IsaacLab
+                             # policies drive every joint): with the legs-only policy the
+                             # PD-held joints (and base height) vary less in D(0) than that
+                             # noise (arm positions 1e-5 to 0.01 rad), and at the former
+                             # floor 1e-3 R-hat's starts and references put them 50 normalised
+                             # units from D(0)'s range (D(0): 2.5 at the 99th percentile),
+                             # the encoder's input far out of distribution; Flat-G1's T(0)
+                             # tracked the increment references for 20.2 steps
+                             # (docs/diagnosis/humanoid-mpc.md)
 tracking:
   horizon: 24                 # H (Table 5)
 control:
