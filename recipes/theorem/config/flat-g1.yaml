@@ -25,6 +25,9 @@ model:
   alpha: 0.1
   dkrl_clusters: 5
   loss_variant: paper
+  # the normaliser floor is tkoop's default 1e-3 (no state_std_floor key): the Flat-G1
+  # reproduction raises it to R-hat's noise std for tracking, which E_pre on held-out D(0)
+  # trajectories does not meet (docs/diagnosis/humanoid-mpc.md); this sweep began before
 train:
   epochs: 24
   minibatches_per_epoch: 200 # fixed, so every point takes 4800 gradient steps
