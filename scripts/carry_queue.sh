@@ -2,8 +2,8 @@
 # Carries the unfinished items of a row queue (scripts/row_queue.sh) to a later sitting: a
 # fresh checkout has no `runs/` (not committed), so an item longer than a sitting would start
 # again from nothing every time. For each out_dir of QUEUE_FILE with an item still missing
-# rows, this packs `<out_dir>/runs` (models, partial trainings, D_incre, tracking caches: the
-# state a stopped call resumes from, docs/recipes/reproduce.md "Resuming") into
+# rows, this packs `<out_dir>/runs` (models, partial trainings, D_incre, records: the state a
+# stopped call resumes from, docs/recipes/reproduce.md "Resuming") into
 # `checkpoints/queue/<out_dir with / as ->.runs.tar` (temporary file, then rename), to be
 # committed; row_queue.sh unpacks it into an out_dir that has no `runs/` before the item
 # runs, and deletes it once every item of that out_dir is done.
@@ -13,7 +13,10 @@
 # Refused while an item of the queue runs (its lock is held): stop the queue first (kill its
 # process group, `kill -- -<pid>`; a stopped call loses at most one epoch). The datasets under
 # `data/` are not carried: the next sitting rebuilds them, equal to rounding (reproduce.md,
-# "Across machines and sittings").
+# "Across machines and sittings"). Left out too, to keep the tar small (Flat-G1 after T(0):
+# 222 MB with them, 9 MB without): each chain's tracking caches (`tracking/`, re-tracked from
+# the saved model when needed: seeded, the same numbers) and its D_incre (`increments/`)
+# where no finished iteration used any (a resumed run truncates it to that count, 0).
 set -uo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
 queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
@@ -28,11 +31,25 @@ for out in $(queue_unfinished_dirs "$QUEUE"); do
     fi
   done
 done
+slim_excludes() {  # "$1" out_dir: tar --exclude options for what a resumed call rebuilds
+  python - "$1" <<'EOF'
+import json, pathlib, sys
+for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
+    print(f"--exclude=runs/{chain.name}/tracking")
+    state = chain / "state.json"
+    records = json.loads(state.read_text()).get("records", []) if state.is_file() else []
+    if not records or not records[-1].get("increment_steps"):
+        print(f"--exclude=runs/{chain.name}/increments")
+EOF
+}
+
 carried=0
 for out in $(queue_unfinished_dirs "$QUEUE"); do
   [ -d "$out/runs" ] || continue
   dest="$(queue_carry_file "$out")"
-  tar -C "$out" -cf "$dest.tmp" runs && mv "$dest.tmp" "$dest" || { rm -f "$dest.tmp"; exit 1; }
+  mapfile -t excludes < <(slim_excludes "$out")
+  tar -C "$out" "${excludes[@]}" -cf "$dest.tmp" runs && mv "$dest.tmp" "$dest" \
+    || { rm -f "$dest.tmp"; exit 1; }
   echo "carried $out/runs -> $dest ($(du -h "$dest" | cut -f1))"
   carried=$((carried + 1))
 done
