@@ -14,8 +14,9 @@
 # process group, `kill -- -<pid>`; a stopped call loses at most one epoch). The datasets under
 # `data/` are not carried: the next sitting rebuilds them, equal to rounding (reproduce.md,
 # "Across machines and sittings"). Left out too, to keep the tar small (Flat-G1 after T(0):
-# 222 MB with them, 9 MB without): each chain's tracking caches (`tracking/`, re-tracked from
-# the saved model when needed: seeded, the same numbers) and its D_incre (`increments/`)
+# 222 MB with them, 9 MB without): the tracking caches (each chain's `tracking/` and the
+# rows' `runs/tracking/`, re-tracked from the saved models when needed: seeded, the same
+# numbers) and each chain's D_incre (`increments/`)
 # where no finished iteration used any (a resumed run truncates it to that count, 0).
 set -uo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
@@ -35,6 +36,9 @@ slim_excludes() {  # "$1" out_dir: tar --exclude options for what a resumed call
   python - "$1" <<'EOF'
 import json, pathlib, sys
 for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
+    if chain.name == "tracking":  # the rows' tracking caches (replay, ppo, evaluations)
+        print("--exclude=runs/tracking")
+        continue
     print(f"--exclude=runs/{chain.name}/tracking")
     state = chain / "state.json"
     records = json.loads(state.read_text()).get("records", []) if state.is_file() else []

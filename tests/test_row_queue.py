@@ -125,6 +125,8 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
         (out / "runs" / chain / "increments" / "metadata.json").write_text("{}")
         (out / "runs" / chain / "state.json").write_text(json.dumps(
             {"records": [{"increment_steps": n} for n in steps]}))
+    (out / "runs" / "tracking").mkdir()
+    (out / "runs" / "tracking" / "replay.pt").write_bytes(b"cache")
     (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}}}))
     queue = tmp_path / "queue.txt"
     tag = tmp_path.name  # as <config>: unique item names (their locks live in runs/queue)
@@ -175,6 +177,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     assert not (runs / "incremental" / "increments").exists()
     assert (runs / "no_dim_increment" / "increments" / "metadata.json").read_text() == "{}"
     assert (runs / "incremental" / "state.json").is_file()
+    assert not (runs / "tracking").exists()
     assert f"out_dir={out}" in call and "rows=[incremental]" in call
     assert packed.is_file()  # the item still misses its row (a dry run adds none)
 
