@@ -14,7 +14,7 @@
 # process group, `kill -- -<pid>`; a stopped call loses at most one epoch). The datasets under
 # `data/` are not carried: the next sitting rebuilds them, equal to rounding (reproduce.md,
 # "Across machines and sittings"). Left out too, to keep the tar small (Flat-G1 after T(0):
-# 222 MB with them, 9 MB without): the tracking caches (each chain's `tracking/` and the
+# 213 of its runs/' 222 MB, `du -sh`): the tracking caches (each chain's `tracking/` and the
 # rows' `runs/tracking/`, re-tracked from the saved models when needed: seeded, the same
 # numbers) and each chain's D_incre (`increments/`)
 # where no finished iteration used any (a resumed run truncates it to that count, 0).

@@ -122,7 +122,8 @@ class BoxQP:
         self._options = dict(rho=rho, alpha=alpha, eps_abs=eps_abs, eps_rel=eps_rel,
                              max_iter=max_iter, kkt_tol=kkt_tol, mixed_precision=mixed_precision,
                              fast_iter=fast_iter, check_every=check_every, scaling=scaling)
-        self._reduced: dict[bytes, BoxQP] = {}  # fixed set -> solver of the free entries
+        # fixed set -> (solver of the free entries, H_XF)
+        self._reduced: dict[bytes, tuple[BoxQP, torch.Tensor]] = {}
         self.eliminate_fixed = eliminate_fixed
         self.last_iterations = 0  # ADMM iterations of the last solve (both phases)
         self.last_solution: BoxQPSolution | None = None  # of the last solve
@@ -152,10 +153,11 @@ class BoxQP:
         hi_given = self.original_upper if upper is None else upper
         if lower is not None and (lo_given > hi_given).any():
             raise TkoopConfigError("lower > upper in the per-call bounds: the box is empty")
-        point = hi_given == lo_given
-        fixed = point if point.ndim == 1 else point.all(0)
-        if self.eliminate_fixed and bool(fixed.any()):
-            return self._solve_reduced(fixed, q, warm_start, dual, lo_given, hi_given)
+        if self.eliminate_fixed:
+            point = hi_given == lo_given
+            fixed = point if point.ndim == 1 else point.all(0)
+            if bool(fixed.any()):
+                return self._solve_reduced(fixed, q, warm_start, dual, lo_given, hi_given)
         q_given, D = q, self.scale
         if D is not None:  # into the equilibrated coordinates v = U / D
             q, lo, hi = q * D, lo_given / D, hi_given / D
@@ -200,10 +202,11 @@ class BoxQP:
         if free.numel():
             key = fixed.cpu().numpy().tobytes()
             if key not in self._reduced:
-                self._reduced[key] = BoxQP(hessian[free][:, free], self.original_lower[free],
-                                           self.original_upper[free], **self._options)
-            sub = self._reduced[key]
-            q_free = q[:, free] + lower[:, fixed] @ hessian[fixed][:, free]
+                self._reduced[key] = (BoxQP(hessian[free][:, free], self.original_lower[free],
+                                            self.original_upper[free], **self._options),
+                                      hessian[fixed][:, free])
+            sub, coupling = self._reduced[key]
+            q_free = q[:, free] + lower[:, fixed] @ coupling
             pick = (lambda t: None if t is None else t[:, free])
             part = sub.solve(q_free, pick(warm_start), pick(dual), lower[:, free],
                              upper[:, free])
