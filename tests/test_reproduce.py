@@ -377,7 +377,7 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     walking policy (the config's, legs-only actor with a gait clock, 50M steps)."""
     data = tmp_path / "data"
     tiny = [o if o != "model.latent_dim=40" else "model.latent_dim=60" for o in TINY]  # > 45
-    run = _run(tmp_path, data, "rows=[incremental,dkuc]", "reference_rows=[replay]",
+    run = _run(tmp_path, data, "rows=[incremental,dkuc]", "reference_rows=[replay,ppo]",
                "protocols=[0.0]", "algorithm.max_iterations=1", config_name="flat-h1",
                tiny=tiny)
     assert run.returncode == 0, run.stderr[-3000:]
@@ -392,11 +392,11 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     assert metrics["eps_fail"] == pytest.approx(0.15)
     assert metrics["settings"]["tracking"]["horizon"] == 24
     assert metrics["settings"]["control"]["qp_scaling"] == "jacobi"
-    for row in ("incremental", "dkuc", "replay"):
+    for row in ("incremental", "dkuc", "replay", "ppo"):  # ppo: 10 joints + gait clock
         plain = metrics["rows"][row]["tracking"]["0.0"]
         assert 0 < plain["T_sur"] <= 60, (row, plain["T_sur"])
         assert all(v == v for v in (plain["E_JrPE"], plain["E_JrAE"])), (row, plain)  # no NaN
-        if row != "replay":  # the scaled solve with the held joints eliminated converges
+        if row not in ("replay", "ppo"):  # the scaled solve with the held joints eliminated converges
             assert plain["qp_unconverged_share"] == 0.0, (row, plain)
 
 

@@ -8,7 +8,8 @@ the controller sees the window x_hat_{t+1..t+H}. Controllers:
 
 - an MPC policy (:class:`tkoop.control.policy.KoopmanMPCPolicy`): ``mpc_controller``;
 - ``replay``: the reference's own recorded actions, open loop;
-- ``ppo``: the walking policy that made the references, given their commands.
+- ``ppo``: the walking policy that made the references, given their commands (and, for a
+  gait-clock policy, the clock it had at each reference index: :class:`ppo_controller`).
 
 Push protocol: every ``push_interval_s`` the bases get a horizontal velocity kick drawn
 from U(-k, k)^2 [m/s], seeded (IsaacLab's push event); k = 0 is the plain protocol.
@@ -41,6 +42,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
 from tkoop.envs import LeggedEnv
+from tkoop.envs.gait import GaitConfig, clock_observation, foot_phases
 from tkoop.envs.kinematics import MjStateLayout, base_kinematics
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics import TrackingTrajectories, tracking_metrics
@@ -164,14 +166,48 @@ def replay_controller(td: TensorDict) -> torch.Tensor:
 
 class ppo_controller:  # lower case: used like the function it was
     """The walking policy as a tracking controller (its deterministic action); picklable, so
-    that sharded tracking can send it to worker processes."""
+    that sharded tracking can send it to worker processes.
 
-    def __init__(self, actor) -> None:
-        self.actor = actor
+    A policy trained with a gait clock (``gait``, :mod:`tkoop.envs.gait`: the bipeds)
+    observes (sin, cos) of its clock after the tracking env's observation. The clock is the
+    one the policy had when it recorded the reference: datasets record each trajectory from
+    its episode's reset, so at reference index t (``td["episode_step"]``, which
+    :func:`track` sets) the policy's clock read phi = (t * control_dt / period) mod 1.
+    :meth:`from_checkpoint` reads both from the policy's own env config."""
+
+    def __init__(self, actor, gait: GaitConfig | None = None,
+                 control_dt: float | None = None) -> None:
+        if gait is not None and control_dt is None:
+            raise TkoopConfigError("a gait clock needs the policy's control_dt [s]")
+        self.actor, self.gait, self.control_dt = actor, gait, control_dt
+
+    @classmethod
+    def from_checkpoint(cls, path: str) -> ppo_controller:
+        """The controller of a deployable walking policy (``policy.pt``) with its clock."""
+        from tkoop.rl.ppo import load_walking_policy, make_env
+
+        actor, blob = load_walking_policy(path)
+        env_cfg = blob["config"]["env"]
+        if not env_cfg.get("gait"):
+            return cls(actor)
+        env = make_env(env_cfg, num_envs=1)  # the policy's own env: its clock and control_dt
+        try:
+            return cls(actor, env.cfg.gait, env.control_dt)
+        finally:
+            env.close()
+
+    def observation(self, td: TensorDict) -> torch.Tensor:
+        if self.gait is None:
+            return td["observation"]
+        if "episode_step" not in td.keys():
+            raise TkoopDataError("a gait-clock policy needs td['episode_step'] (the reference "
+                                 "index; tkoop.tracking.track sets it)")
+        phases = foot_phases(td["episode_step"], self.control_dt, self.gait)
+        return torch.cat([td["observation"], clock_observation(phases)], -1)
 
     def __call__(self, td: TensorDict) -> torch.Tensor:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return self.actor(TensorDict(observation=td["observation"],
+            return self.actor(TensorDict(observation=self.observation(td),
                                          batch_size=td.batch_size))["action"]
 
 
@@ -234,6 +270,7 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
         t = cfg.start_index + k
         td.set("reference", refs[cfg.reference_key][:, window_index(t)])
         td.set("ref_action", refs["action"][:, t])
+        td.set("episode_step", torch.full((n,), t, dtype=torch.long))  # the reference's index
         td.update(box)
         action = controller(td)
         actions.append(action)

@@ -20,7 +20,6 @@ from tkoop.methods import load_model, model_payload
 from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.rl import load_checkpoint, save_checkpoint
 from tkoop.rl.checkpoint import fault_point
-from tkoop.rl.ppo import load_walking_policy
 from tkoop.suite import ControlConfig, HeldOutEvaluation
 from tkoop.tracking import ppo_controller, replay_controller
 
@@ -54,7 +53,7 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
                            lr_model=float(ml.lr_model), seed=int(cfg.seed))
     learner, method = learners[row.chain], CHAINS[row.chain].method
     runner = runner_for(cfg, suite, method)
-    expert = ppo_controller(load_walking_policy(hydra.utils.to_absolute_path(cfg.policy))[0]) \
+    expert = ppo_controller.from_checkpoint(hydra.utils.to_absolute_path(cfg.policy)) \
         if dagger else None
     model, control, history = runner.learn_through_mpc(
         learner.model(j), icfg, demo_stride=int(ml.demo_stride),
@@ -81,8 +80,8 @@ def row_tracker(cfg: DictConfig, suite, learners: dict, name: str, j: int | None
     if name == "replay":
         return runner, None, replay_controller
     if name == "ppo":
-        return runner, None, ppo_controller(load_walking_policy(
-            hydra.utils.to_absolute_path(cfg.policy))[0])
+        return runner, None, ppo_controller.from_checkpoint(
+            hydra.utils.to_absolute_path(cfg.policy))
     if row.tuning:
         tuned = learned_through_mpc(cfg, suite, learners, name, j, runs)
         return runner.with_control(tuned["control"]), tuned["model"], None

@@ -26,7 +26,6 @@ from tkoop.methods import load_model
 from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
 from tkoop.reporting import plot_joint_tracking, write_tracking_table
 from tkoop.rl import load_checkpoint
-from tkoop.rl.ppo import load_walking_policy
 from tkoop.robots import get_robot_spec
 from tkoop.tracking import (
     TrackingConfig,
@@ -46,8 +45,7 @@ def controller_for(row: str, cfg: DictConfig, env, models_dir: pathlib.Path):
     if row == "replay":
         return replay_controller
     if row == "ppo":
-        actor, _ = load_walking_policy(hydra.utils.to_absolute_path(cfg.policy))
-        return ppo_controller(actor)
+        return ppo_controller.from_checkpoint(hydra.utils.to_absolute_path(cfg.policy))
     model = load_model(load_checkpoint(models_dir / f"{row}.pt"))
     return model_controller(row, model, torch.as_tensor(env.robot.u_min),
                             torch.as_tensor(env.robot.u_max), int(cfg.tracking.horizon),
