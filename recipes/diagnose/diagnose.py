@@ -15,8 +15,11 @@ to the training (``retrain: {chain: incremental, iteration: 1}`` with ``train.se
 the same references with the same seeds: the held-out evaluation references under each of
 ``protocols`` and the increment windows (plain), which are the set to choose settings on
 (the evaluation references only report). Per row: T_sur with its 95 % bootstrap interval,
-E_JrPE, E_JrAE, the share of unconverged QP solves and of unstable simulations, and the
-model's E_pre(1) and E_pre(15) on held-out D(0).
+the share of robots that fell and survival counting falls (``T_sur_or_fall``), E_JrPE,
+E_JrAE, the share of unconverged QP solves and of unstable simulations, and the model's
+E_pre(1) and E_pre(15) on held-out D(0). Fixed controllers instead of a model
+(``controller:``): ``replay`` (the reference actions), ``box_center``, ``ppo`` (the walking
+policy that made the references).
 
 Resumable: each finished row is saved in ``out_dir/rows/<name>.json`` and skipped on rerun
 (delete the file to redo a row). Writes ``out_dir/diagnosis.md`` and ``diagnosis.csv``.
@@ -52,7 +55,7 @@ from tkoop.models.least_squares import (  # noqa: E402
     sample_transitions,
 )
 from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
-from tkoop.tracking import replay_controller  # noqa: E402
+from tkoop.tracking import ppo_controller, replay_controller  # noqa: E402
 
 
 def box_center_controller(td) -> torch.Tensor:
@@ -98,7 +101,11 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
     cfg = OmegaConf.merge(base, OmegaConf.from_dotlist(
         [f"{k}={v}" for k, v in (row.get("overrides") or {}).items()]))
     method = str(row.get("method", "incremental"))
-    controller = CONTROLLERS[row.controller] if row.get("controller") else None
+    controller = None
+    if row.get("controller") == "ppo":  # the walking policy that made the references
+        controller = ppo_controller.from_checkpoint(hydra.utils.to_absolute_path(base.policy))
+    elif row.get("controller"):
+        controller = CONTROLLERS[row.controller]
     model, epre = None, {}
     if controller is None:
         model = (retrained(base, cfg, suite, runs, row.retrain, model_path)
@@ -130,8 +137,10 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
     sets = sorted({s for r in results.values() for s in r["tracking"]},
                   key=lambda s: (not s.startswith("increment"), s))
     header = ["row", "change"]
-    for s in sets:
-        header += [f"T_sur ({s})", f"T_sur 95% CI ({s})"]
+    for s in sets:  # beside the paper's T_sur: the robots that fell (base below the spec's
+        # fall height or tilted past 60 degrees) and survival counting falls (tkoop.tracking)
+        header += [f"T_sur ({s})", f"T_sur 95% CI ({s})", f"fell ({s})",
+                   f"T_sur_or_fall 95% CI ({s})"]
     header += ["E_JrPE (eval plain)", "E_JrAE (eval plain)", "E_JrAE survived (eval plain)",
                "QP unconverged share", "unstable share", "E_pre(1)", "E_pre(15)"]
     rows = []
@@ -142,6 +151,9 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
             m = r["tracking"].get(s)
             line += ([f"{m['T_sur']:.1f}", f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"]
                      if m else ["", ""])
+            line += ([f"{m['fall_share']:.0%}", f"{m['T_sur_or_fall']:.1f} "
+                      f"[{m['T_sur_or_fall_ci'][0]:.1f}, {m['T_sur_or_fall_ci'][1]:.1f}]"]
+                     if m and "T_sur_or_fall" in m else ["", ""])  # rows older than the metric
         plain = r["tracking"]["eval, push 0.0"]
         worst = max(m.get("qp_unconverged_share", 0.0) for m in r["tracking"].values())
         epre = r["E_pre"]
@@ -184,7 +196,8 @@ def main(cfg: DictConfig) -> None:
         print(f"{name}: " + ", ".join(f"{s} {m['T_sur']:.1f}" for s, m in t.items()), flush=True)
     write_table(results, out, f"Diagnosis, {base.suite} ({base.scale} scale, seed {base.seed}, "
                 f"{suite.eval_refs.shape[0]} held-out references, "
-                f"{suite.increment_refs.shape[0]} increment windows)")
+                f"the first {min(int(cfg.increment_windows), suite.increment_refs.shape[0])} "
+                f"of {suite.increment_refs.shape[0]} increment windows)")
     print(f"table: {out}/diagnosis.md")
 
 
