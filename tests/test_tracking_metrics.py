@@ -144,3 +144,24 @@ def test_wilson_interval_is_where_the_score_test_accepts() -> None:
     assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0  # p inside
     with pytest.raises(ValueError, match="trials"):
         wilson_interval(5, 4)
+
+
+def test_the_tracking_table_puts_the_falls_beside_t_sur(tmp_path) -> None:
+    """T_sur_or_fall and the fall share in the markdown and CSV; blank for older metrics."""
+    import csv
+
+    from tkoop.metrics import METRICS
+    from tkoop.reporting import write_tracking_table
+
+    base = {**{k: 0.1 for k in METRICS}, "T_sur": 172.6, "T_sur_ci": [167.9, 177.2],
+            "full_length_rate": 0.79}
+    falls = {"fall_share": 0.5, "missed_fall_share": 0.25, "T_sur_or_fall": 61.74,
+             "T_sur_or_fall_ci": [60.53, 62.98]}
+    write_tracking_table({"new": {"plain": {**base, **falls}}, "old": {"plain": base}},
+                         tmp_path / "table", "title")
+    lines = (tmp_path / "table.md").read_text().splitlines()
+    assert lines[6].endswith("| 50% | 61.7 [60.5, 63.0] |")
+    assert lines[7].endswith("|  |  |")
+    rows = list(csv.DictReader((tmp_path / "table.csv").open()))
+    assert float(rows[0]["T_sur_or_fall"]) == 61.74
+    assert float(rows[0]["T_sur_or_fall_ci_low"]) == 60.53 and rows[1]["T_sur_or_fall"] == ""

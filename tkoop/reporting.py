@@ -38,15 +38,19 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
 
     The markdown gives each metric with its 95 % interval (``value [low, high]``) where the
     metrics carry ``<metric>_ci``; the CSV has the value and ``_ci_low`` / ``_ci_high``
-    columns, plus the survived-steps averages (``<metric>_survived``) and the shares of
-    unconverged QP solves and unstable simulations."""
+    columns, plus the survived-steps averages (``<metric>_survived``), the shares of
+    unconverged QP solves and unstable simulations, and the falls beside T_sur
+    (:func:`tkoop.tracking.run_extras`: ``fall_share``, ``missed_fall_share``,
+    ``T_sur_or_fall`` with its interval)."""
     labels = labels or {}
     keys = [*METRICS, "T_sur", "full_length_rate"]
-    extra = [f"{k}_survived" for k in METRICS] + ["qp_unconverged_share", "unstable_share"]
+    extra = [f"{k}_survived" for k in METRICS] + ["qp_unconverged_share", "unstable_share",
+                                                  "fall_share", "missed_fall_share",
+                                                  "T_sur_or_fall"]
     header = ["row", "protocol"]
     for k in keys:
         header += [k, f"{k}_ci_low", f"{k}_ci_high"]
-    header += extra
+    header += extra + ["T_sur_or_fall_ci_low", "T_sur_or_fall_ci_high"]
     csv_rows, md_rows = [], []
     for r, by_protocol in results.items():
         for p, m in by_protocol.items():
@@ -61,9 +65,10 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
                 if f"{k}_ci" in m:
                     cell += f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
                 cells.append(cell)
-            line += [m.get(k, "") for k in extra]
+            line += [m.get(k, "") for k in extra] + list(m.get("T_sur_or_fall_ci") or ["", ""])
             surv = m.get("E_JrPE_survived")
             cells.append("" if surv is None else f"{surv:.4f}")
+            cells += _fall_cells(m)
             csv_rows.append(line)
             md_rows.append(cells)
     with atomic_open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
@@ -71,13 +76,25 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
         writer.writerow(header)
         writer.writerows(csv_rows)
     md_header = ["row", "protocol", *METRICS, "T_sur", "full-length share",
-                 "E_JrPE (survived steps)"]
+                 "E_JrPE (survived steps)", "fell", "T_sur_or_fall"]
     lines = [f"| {' | '.join(md_header)} |", "|" + "---|" * len(md_header)]
     lines += ["| " + " | ".join(c) + " |" for c in md_rows]
     note = ("Errors: the paper's 1/(T J) average over all T steps (robots keep being simulated "
-            "after failing); [low, high]: 95 % bootstrap interval over references.")
+            "after failing); [low, high]: 95 % bootstrap interval over references. Beside "
+            "the paper's T_sur (the joint criterion eps_fail alone): the share of robots that "
+            "fell (base below the spec's fall height or tilted past 60 degrees) and survival "
+            "counting those falls too (T_sur_or_fall, not the paper's).")
     write_text_atomic(out_stem.with_suffix(".md"),
                       f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
+
+
+def _fall_cells(m: dict) -> list[str]:
+    """The fall share and T_sur_or_fall [interval]; blank for metrics older than them."""
+    if "T_sur_or_fall" not in m:
+        return ["", ""]
+    ci = m.get("T_sur_or_fall_ci")
+    interval = f" [{ci[0]:.1f}, {ci[1]:.1f}]" if ci else ""
+    return [f"{m['fall_share']:.0%}", f"{m['T_sur_or_fall']:.1f}{interval}"]
 
 
 def write_kstep_table(epre: dict[str, dict], ks: list[int], out_stem: pathlib.Path, title: str,
