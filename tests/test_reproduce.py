@@ -396,7 +396,7 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
         plain = metrics["rows"][row]["tracking"]["0.0"]
         assert 0 < plain["T_sur"] <= 60, (row, plain["T_sur"])
         assert all(v == v for v in (plain["E_JrPE"], plain["E_JrAE"])), (row, plain)  # no NaN
-        if row not in ("replay", "ppo"):  # the scaled solve with the held joints eliminated converges
+        if row not in ("replay", "ppo"):  # the scaled solve, held joints eliminated, converges
             assert plain["qp_unconverged_share"] == 0.0, (row, plain)
 
 
