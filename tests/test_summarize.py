@@ -152,3 +152,23 @@ def test_table_2_marks_the_seeds_a_chain_lacks(tmp_path) -> None:
     assert "| incremental | 190.0 / 189.0 | 195.0 / 196.0 | 197.0 / 198.0 |" in table
     # seed 0 has no ablation, seed 1 has two iterations of it: each cell says so
     assert "| no_dim_increment | - / 189.0 | - / 193.5 | - / - |" in table
+
+
+def test_the_falls_table_follows_table_1(tmp_path) -> None:
+    """Fall shares and T_sur_or_fall per row (reference rows included), one seed with its
+    interval, several as mean ± sd; a suite whose metrics have no falls is left out."""
+    falls = {"fall_share": 1.0, "T_sur_or_fall": 61.7, "T_sur_or_fall_ci": [60.5, 63.0]}
+    for seed, (t, fell) in enumerate([(60.0, 0.5), (64.0, 0.25)]):
+        m = _metrics("flat-g1", seed, {"incremental": 180.0, "replay": 170.0})
+        m["rows"]["incremental"]["tracking"]["0.0"].update(
+            fall_share=fell, T_sur_or_fall=t, T_sur_or_fall_ci=[t - 1, t + 1])
+        m["rows"]["replay"]["tracking"]["0.0"].update(falls)
+        folder = tmp_path / "flat-g1" / "cpu" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        (folder / "metrics.json").write_text(json.dumps(m))
+    _write(tmp_path, "flat-a1", 0, {"incremental": 180.0})  # older metrics: no fall columns
+    text = summarize_suites(tmp_path)
+    table = text[text.index("## Falls beside T_sur"):text.index("## Targets per suite")]
+    assert "| row | flat-g1 fell / T_sur_or_fall |" in table and "flat-a1" not in table
+    assert "| Ours | 38% / 62.0 ± 2.8 |" in table  # (50 + 25) / 2 %, sd of 60, 64
+    assert "| replay (reference actions) | 100% / 61.7 ± 0.0 |" in table

@@ -164,6 +164,50 @@ def summarize(folder: pathlib.Path) -> str:
     return text
 
 
+REFERENCE_ROWS = {"replay": "replay (reference actions)", "ppo": "ppo (reference policy)"}
+
+
+def falls_table(suites: dict[str, list[dict]]) -> list[str]:
+    """Markdown lines: per method and reference row, per suite, the share of robots that fell
+    and ``T_sur_or_fall`` (one seed: with its interval; several: mean ± sd), plain protocol,
+    held-out references; suites whose metrics predate the fall metrics are left out."""
+    with_falls = {s: runs for s, runs in suites.items()
+                  if any("T_sur_or_fall" in m.get("tracking", {}).get("0.0", {})
+                         for r in runs for m in r["rows"].values())}
+    if not with_falls:
+        return []
+    header = ["row", *[f"{s} fell / T_sur_or_fall" for s in with_falls]]
+    lines = []
+    for method, label in {**METHODS, **REFERENCE_ROWS}.items():
+        cells = []
+        for runs in with_falls.values():
+            plain = [r["rows"][method]["tracking"]["0.0"] for r in runs
+                     if method in r["rows"] and "T_sur_or_fall" in
+                     r["rows"][method]["tracking"].get("0.0", {})]
+            if not plain:
+                cells.append("")
+            elif len(plain) == 1:
+                m = plain[0]
+                lo, hi = m["T_sur_or_fall_ci"]
+                cells.append(f"{m['fall_share']:.0%} / {m['T_sur_or_fall']:.1f} [{lo:.1f}, "
+                             f"{hi:.1f}]")
+            else:
+                fell = [m["fall_share"] for m in plain]
+                t = [m["T_sur_or_fall"] for m in plain]
+                cells.append(f"{statistics.mean(fell):.0%} / {statistics.mean(t):.1f} ± "
+                             f"{statistics.stdev(t):.1f}")
+        if any(cells):
+            lines.append([label, *cells])
+    return ["", "## Falls beside T_sur (not the paper's)", "",
+            "The paper's T_sur ends a run on the joint criterion alone (E_JrPE > eps_fail), so a "
+            "robot on the ground whose joints follow their targets keeps counting. Here: the "
+            "share of robots that fell (base below the spec's fall height or tilted past 60 "
+            "degrees) and survival counting those falls too (`T_sur_or_fall`), plain protocol, "
+            "held-out references.", "",
+            "| " + " | ".join(header) + " |", "|" + "---|" * len(header),
+            *["| " + " | ".join(line) + " |" for line in lines]]
+
+
 def _seed_runs(folder: pathlib.Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("seed*/metrics.json"))]
 
@@ -225,6 +269,7 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
           + ", ".join(f"{s} {n}" for s, n in seeds.items()) + ".", "",
           "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     md += ["| " + " | ".join(line) + " |" for line in lines]
+    md += falls_table(suites)
     md += ["", "## Targets per suite", "",
            f"Checked by `summarize.py` from each suite's `{scale}/seed*/metrics.json`; where a "
            f"target is missed, the why is the suite's own note (`<suite>/{scale}/why.md`, "
