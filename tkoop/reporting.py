@@ -68,7 +68,7 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
             line += [m.get(k, "") for k in extra] + list(m.get("T_sur_or_fall_ci") or ["", ""])
             surv = m.get("E_JrPE_survived")
             cells.append("" if surv is None else f"{surv:.4f}")
-            cells += _fall_cells(m)
+            cells += fall_cells(m)
             csv_rows.append(line)
             md_rows.append(cells)
     with atomic_open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
@@ -88,8 +88,10 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
                       f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
 
 
-def _fall_cells(m: dict) -> list[str]:
-    """The fall share and T_sur_or_fall [interval]; blank for metrics older than them."""
+def fall_cells(m: dict) -> list[str]:
+    """``[fell, T_sur_or_fall [low, high]]`` of one tracking run's metrics, as every table
+    shows them beside the paper's T_sur (``"48%"``, ``"61.7 [60.5, 63.0]"``); blank cells
+    for metrics older than the fall metrics."""
     if "T_sur_or_fall" not in m:
         return ["", ""]
     ci = m.get("T_sur_or_fall_ci")

@@ -54,6 +54,7 @@ from tkoop.models.least_squares import (  # noqa: E402
     refit_linear_operators,
     sample_transitions,
 )
+from tkoop.reporting import fall_cells  # noqa: E402
 from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
 from tkoop.tracking import ppo_controller, replay_controller  # noqa: E402
 
@@ -151,9 +152,7 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
             m = r["tracking"].get(s)
             line += ([f"{m['T_sur']:.1f}", f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"]
                      if m else ["", ""])
-            line += ([f"{m['fall_share']:.0%}", f"{m['T_sur_or_fall']:.1f} "
-                      f"[{m['T_sur_or_fall_ci'][0]:.1f}, {m['T_sur_or_fall_ci'][1]:.1f}]"]
-                     if m and "T_sur_or_fall" in m else ["", ""])  # rows older than the metric
+            line += fall_cells(m) if m else ["", ""]
         plain = r["tracking"]["eval, push 0.0"]
         worst = max(m.get("qp_unconverged_share", 0.0) for m in r["tracking"].values())
         epre = r["E_pre"]

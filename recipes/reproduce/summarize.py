@@ -19,6 +19,10 @@ import pathlib
 import statistics
 import sys
 
+from reproduce_rows import LABELS
+
+from tkoop.reporting import fall_cells
+
 # Tables 6-12 (Flat-ANYmal-D, Flat-A1, Flat-Go2, Rough-Go2, Flat-H1, Flat-G1, Rough-G1):
 # E_JrPE, E_JrAE, T_sur per method (in the paper's text each caption follows its table)
 PAPER = {
@@ -44,8 +48,7 @@ PAPER = {
                  "dkac": (0.1699, 56.401, 24.224), "dkuc": (0.1503, 35.795, 52.230),
                  "nndm": (0.0905, 94.160, 30.078)},
 }
-METHODS = {"incremental": "Ours", "dkrl": "DKRL", "dkuc": "DKUC", "dkac": "DKAC",
-           "nndm": "NNDM"}
+METHODS = {m: LABELS[m] for m in ("incremental", "dkrl", "dkuc", "dkac", "nndm")}
 # Table 2 (average of Flat-Go2 and Flat-G1): T_sur
 PAPER_TABLE2 = {"incremental_all": 187.8470, "no_dim_increment": 101.1310,
                 "no_data_increment": 52.5400}
@@ -164,7 +167,7 @@ def summarize(folder: pathlib.Path) -> str:
     return text
 
 
-REFERENCE_ROWS = {"replay": "replay (reference actions)", "ppo": "ppo (reference policy)"}
+REFERENCE_ROWS = {r: LABELS[r] for r in ("replay", "ppo")}
 
 
 def falls_table(suites: dict[str, list[dict]]) -> list[str]:
@@ -187,10 +190,7 @@ def falls_table(suites: dict[str, list[dict]]) -> list[str]:
             if not plain:
                 cells.append("")
             elif len(plain) == 1:
-                m = plain[0]
-                lo, hi = m["T_sur_or_fall_ci"]
-                cells.append(f"{m['fall_share']:.0%} / {m['T_sur_or_fall']:.1f} [{lo:.1f}, "
-                             f"{hi:.1f}]")
+                cells.append(" / ".join(fall_cells(plain[0])))
             else:
                 fell = [m["fall_share"] for m in plain]
                 t = [m["T_sur_or_fall"] for m in plain]
