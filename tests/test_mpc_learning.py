@@ -203,3 +203,25 @@ def test_dagger_recorder_keeps_the_visited_states_labelled_by_the_expert() -> No
     assert len(both) == 2 * len(demos) and torch.equal(both.state[len(demos)], demos.state[0])
     with pytest.raises(TkoopDataError, match="before a failure"):
         recorder.demonstrations(torch.zeros(3))
+
+
+def test_jacobi_scaled_qp_gives_the_same_loss_and_cost_gradients() -> None:
+    """qp_scaling changes how the box QP is solved, not the QP: the imitation loss and its
+    gradient match the unscaled solve (the humanoid suites track with jacobi)."""
+    model = _model()
+    td = _td(_batch(model))
+    results = []
+    for scaling in ("none", "jacobi"):
+        cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=0.02, fix_scale=False)
+        loss = MPCImitationLoss(model, cost, H, action_scale=torch.full((M,), 0.3),
+                                u_min=-torch.ones(M), u_max=torch.ones(M), qp_scaling=scaling)
+        value = loss(td)["loss_imitation"]
+        value.backward()
+        results.append((float(value), cost.log_q.grad.clone(), cost.log_r.grad.clone()))
+    (v0, q0, r0), (v1, q1, r1) = results
+    assert v1 == pytest.approx(v0, rel=1e-7)
+    torch.testing.assert_close(q1, q0, rtol=1e-5, atol=1e-9)
+    torch.testing.assert_close(r1, r0, rtol=1e-5, atol=1e-9)
+    with pytest.raises(TkoopConfigError, match="qp_scaling"):
+        MPCImitationLoss(model, cost, H, action_scale=torch.full((M,), 0.3),
+                         u_min=-torch.ones(M), u_max=torch.ones(M), qp_scaling="ruiz")

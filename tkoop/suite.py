@@ -253,7 +253,8 @@ class SuiteRunner:
         cost = LearnedMPCCost(self.state_dim, self.action_dim, Q=float(c.Q), R=c.R, S=start_S)
         robot = load_robot(self.suite.robot, self.suite.terrain)
         loss = MPCImitationLoss(model, cost, self.tracking.horizon, floored_std(demos.action),
-                                torch.as_tensor(robot.u_min), torch.as_tensor(robot.u_max))
+                                torch.as_tensor(robot.u_min), torch.as_tensor(robot.u_max),
+                                qp_scaling=c.qp_scaling)
         kstep, batches = None, None
         if cfg.learn_model and training_data is not None:
             data, ids = training_data

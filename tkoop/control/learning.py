@@ -39,6 +39,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
+from tkoop.control.box_qp import SCALINGS
 from tkoop.control.mpc import LinearMPC
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.models import KoopmanModel
@@ -184,11 +185,18 @@ class MPCImitationLoss(LossModule):
     :class:`LearnedMPCCost`. Reads ``state``, ``reference``, ``action``, ``action_prev``,
     ``action_low``, ``action_high`` (physical units) and returns ``loss_imitation`` and the
     mean absolute first-action error ``action_error`` [rad]. The MPC is rebuilt on every
-    call, so gradients reach the cost and, unless frozen, A, B and the encoder."""
+    call, so gradients reach the cost and, unless frozen, A, B and the encoder.
+    ``qp_scaling``: the box-QP solver's (:class:`tkoop.control.BoxQP`), as the tracking MPC
+    that is evaluated uses it (the same QP, solved on the Jacobi-scaled Hessian or not)."""
 
     def __init__(self, model: KoopmanModel, cost: LearnedMPCCost, horizon: int,
-                 action_scale: torch.Tensor, u_min: torch.Tensor, u_max: torch.Tensor) -> None:
+                 action_scale: torch.Tensor, u_min: torch.Tensor, u_max: torch.Tensor, *,
+                 qp_scaling: str = "none") -> None:
         super().__init__()
+        if qp_scaling not in SCALINGS:
+            raise TkoopConfigError(f"unknown qp_scaling {qp_scaling!r}; choose one of "
+                                   f"{SCALINGS}")
+        self.qp_scaling = qp_scaling
         if cost.state_dim != model.state_dim or cost.action_dim != model.action_dim:
             raise TkoopConfigError(f"the cost is for ({cost.state_dim}, {cost.action_dim}), "
                                    f"the model for ({model.state_dim}, {model.action_dim})")
@@ -209,7 +217,7 @@ class MPCImitationLoss(LossModule):
         A, B = m.operators()
         w = self.cost.weights()
         mpc = LinearMPC(A.double(), B.double(), m.state_dim, self.horizon, w["Q"], w["R"],
-                        w["Q"], self.u_min, self.u_max, S=w["S"])
+                        w["Q"], self.u_min, self.u_max, S=w["S"], scaling=self.qp_scaling)
         lo = torch.maximum(td["action_low"].double(), self.u_min)
         hi = torch.maximum(torch.minimum(td["action_high"].double(), self.u_max), lo)
         return mpc.solve(z0, ref, u_min=lo, u_max=hi, u_prev=td["action_prev"].double())[:, 0]
