@@ -205,9 +205,20 @@ def test_dagger_recorder_keeps_the_visited_states_labelled_by_the_expert() -> No
         recorder.demonstrations(torch.zeros(3))
 
 
-def test_jacobi_scaled_qp_gives_the_same_loss_and_cost_gradients() -> None:
-    """qp_scaling changes how the box QP is solved, not the QP: the imitation loss and its
-    gradient match the unscaled solve (the humanoid suites track with jacobi)."""
+def test_jacobi_scaled_qp_gives_the_same_loss_and_cost_gradients(monkeypatch) -> None:
+    """qp_scaling reaches the box QP the loss solves (its solver iterates on D H D), and
+    changes how the QP is solved, not the QP: the imitation loss and its gradient match the
+    unscaled solve (the humanoid suites track with jacobi)."""
+    import tkoop.control.learning as learning
+
+    scaled: list[bool] = []  # per MPC the loss builds: did its solver get a Jacobi scale D?
+
+    class RecordingMPC(learning.LinearMPC):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            scaled.append(self.solver.scale is not None)
+
+    monkeypatch.setattr(learning, "LinearMPC", RecordingMPC)
     model = _model()
     td = _td(_batch(model))
     results = []
@@ -218,6 +229,7 @@ def test_jacobi_scaled_qp_gives_the_same_loss_and_cost_gradients() -> None:
         value = loss(td)["loss_imitation"]
         value.backward()
         results.append((float(value), cost.log_q.grad.clone(), cost.log_r.grad.clone()))
+    assert scaled == [False, True]
     (v0, q0, r0), (v1, q1, r1) = results
     assert v1 == pytest.approx(v0, rel=1e-7)
     torch.testing.assert_close(q1, q0, rtol=1e-5, atol=1e-9)
