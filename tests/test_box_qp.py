@@ -8,6 +8,7 @@ import torch
 
 from tkoop import TkoopConfigError, TkoopDataError, TkoopSolverError
 from tkoop.control import BoxQP, condense
+from tkoop.suite import ControlConfig
 
 
 def _stable_system(n: int, m: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -117,3 +118,15 @@ def test_active_set_solve_equals_the_reduced_system(share_fixed: float) -> None:
             rhs = -(q[i] + H[:, A] @ values[i, A])[F]
             expected[F] = torch.linalg.solve(H[F][:, F], rhs)
         torch.testing.assert_close(U[i], expected, atol=1e-10, rtol=1e-10)
+
+
+def test_an_unknown_scaling_fails_where_the_config_is_built() -> None:
+    """A typo in control.qp_scaling fails when the reproduction builds its ControlConfig,
+    before any model is trained, not hours later at the first tracking solve."""
+    assert ControlConfig(qp_scaling="jacobi").qp_scaling == "jacobi"
+    choices = r"choose one of \('none', 'jacobi'\)"
+    with pytest.raises(TkoopConfigError, match=rf"unknown control.qp_scaling 'jacob'; {choices}"):
+        ControlConfig(qp_scaling="jacob")
+    box = torch.ones(2, dtype=torch.float64)
+    with pytest.raises(TkoopConfigError, match="unknown scaling 'ruiz'"):
+        BoxQP(torch.eye(2, dtype=torch.float64), -box, box, scaling="ruiz")

@@ -9,6 +9,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from tkoop.robots import get_robot_spec, load_robot
+from tkoop.suite import ControlConfig
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -55,6 +56,7 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     floor, scaling = (0.05 / 3 ** 0.5, "jacobi") if humanoid else (1e-3, "none")
     assert cfg.model.state_std_floor == pytest.approx(floor, rel=1e-3)
     assert cfg.control.qp_scaling == scaling
+    assert ControlConfig(**cfg.control).qp_scaling == scaling  # builds, as reproduce_chains does
     assert cfg.datasets.config_name == suite
     assert data.initial.length == length and data.references.length == 500
     # the reproduction's eps_fail (null: the spec's Table 4 value), n(0), H, NNDM width

@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from tkoop.control.box_qp import check_scaling
 from tkoop.control.learning import (
     DemonstrationRecorder,
     ImitationConfig,
@@ -129,6 +130,9 @@ class ControlConfig:
     nndm_horizon: int = 8
     nndm_iterations: int = 1
     qp_scaling: str = "none"  # the box-QP solver's (tkoop.control.box_qp): none | jacobi
+
+    def __post_init__(self) -> None:  # at config time, before any model is trained
+        check_scaling(self.qp_scaling, "control.qp_scaling")
 
 
 NORMALIZATIONS = ("current", "initial")

@@ -50,6 +50,15 @@ from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
 SCALINGS = ("none", "jacobi")
 
 
+def check_scaling(scaling: str, name: str = "scaling") -> str:
+    """Returns ``scaling`` if it is one of :data:`SCALINGS`, else raises
+    :class:`TkoopConfigError` naming ``name`` (the option as the caller spells it) and the
+    choices; called where a config is built, so that a typo fails before any training."""
+    if scaling not in SCALINGS:
+        raise TkoopConfigError(f"unknown {name} {scaling!r}; choose one of {SCALINGS}")
+    return scaling
+
+
 @dataclass
 class BoxQPSolution:
     U: torch.Tensor  # (N, d) solution
@@ -75,8 +84,7 @@ class BoxQP:
                  regularization: float = 0.0,
                  mixed_precision: bool = True, fast_iter: int = 1000, check_every: int = 20,
                  scaling: str = "none", eliminate_fixed: bool = True) -> None:
-        if scaling not in SCALINGS:
-            raise TkoopConfigError(f"unknown scaling {scaling!r}; choose one of {SCALINGS}")
+        check_scaling(scaling)
         d = hessian.shape[0]
         if hessian.shape != (d, d):
             raise TkoopConfigError(f"the Hessian must be square, got {tuple(hessian.shape)}")

@@ -39,7 +39,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from torchrl.objectives import LossModule
 
-from tkoop.control.box_qp import SCALINGS
+from tkoop.control.box_qp import check_scaling
 from tkoop.control.mpc import LinearMPC
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.models import KoopmanModel
@@ -193,10 +193,7 @@ class MPCImitationLoss(LossModule):
                  action_scale: torch.Tensor, u_min: torch.Tensor, u_max: torch.Tensor, *,
                  qp_scaling: str = "none") -> None:
         super().__init__()
-        if qp_scaling not in SCALINGS:
-            raise TkoopConfigError(f"unknown qp_scaling {qp_scaling!r}; choose one of "
-                                   f"{SCALINGS}")
-        self.qp_scaling = qp_scaling
+        self.qp_scaling = check_scaling(qp_scaling, "qp_scaling")
         if cost.state_dim != model.state_dim or cost.action_dim != model.action_dim:
             raise TkoopConfigError(f"the cost is for ({cost.state_dim}, {cost.action_dim}), "
                                    f"the model for ({model.state_dim}, {model.action_dim})")
