@@ -233,6 +233,18 @@ def test_gmm_recovers_separated_clusters() -> None:
         DiagonalGMM(2, 2).assign(x)
 
 
+def test_dkrl_operators_start_as_copies_of_t0s() -> None:
+    """DKRL's K operators start where T(0)'s one operator does under the same seed: each A_k
+    is A's orthogonal init and each B_k is B's nn.Linear init, U(+-1/sqrt(m))."""
+    plain, local = _koopman(), _koopman(LocalKoopmanModel, num_clusters=3)
+    for k in range(3):
+        torch.testing.assert_close(local.A_k[k], plain.A.weight, rtol=0, atol=0)
+        torch.testing.assert_close(local.B_k[k], plain.B.weight, rtol=0, atol=0)
+    bound = 1 / N_ACT ** 0.5  # nn.Linear(m, n): kaiming_uniform_(a=sqrt(5)) on (n, m)
+    assert float(local.B_k.abs().max()) <= bound
+    assert float(local.B_k.abs().max()) > 0.5 * bound  # not the (K, n, m) tensor's fan-in n*m
+
+
 class _Frozen(torch.nn.Module):
     """Predicts x_t = x_0 for every step (identity normaliser)."""
 

@@ -261,8 +261,8 @@ def _train_once(model: nn.Module, loss_module: LossModule, dataset: TrajectoryDa
 
         trainer = DistributedDataParallel(
             trainer, device_ids=[device.index] if device.type == "cuda" else None,
-            static_graph=True)  # the same parameters every step (some, e.g. DKRL's
-            # inherited A and B, may take no gradient at all)
+            static_graph=True)  # the same parameters every step (some, e.g. the DKRL
+            # operator of a cluster absent from a minibatch, may take no gradient)
     generator = torch.Generator().manual_seed(cfg.seed + 1000 * attempt)
     buffer = dataset.replay_buffer(horizon + 1, cfg.batch_size, generator=generator,
                                    traj_ids=traj_ids, weighting=cfg.replay_weighting)
