@@ -241,8 +241,8 @@ def test_dkrl_operators_start_as_copies_of_t0s() -> None:
         torch.testing.assert_close(local.A_k[k], plain.A.weight, rtol=0, atol=0)
         torch.testing.assert_close(local.B_k[k], plain.B.weight, rtol=0, atol=0)
     bound = 1 / N_ACT ** 0.5  # nn.Linear(m, n): kaiming_uniform_(a=sqrt(5)) on (n, m)
-    assert float(local.B_k.abs().max()) <= bound
-    assert float(local.B_k.abs().max()) > 0.5 * bound  # not the (K, n, m) tensor's fan-in n*m
+    largest = float(local.B_k.detach().abs().max())
+    assert 0.5 * bound < largest <= bound  # not the (K, n, m) tensor's fan-in n*m
 
 
 class _Frozen(torch.nn.Module):
