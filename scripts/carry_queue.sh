@@ -17,7 +17,8 @@
 # 213 of its runs/' 222 MB, `du -sh`): the tracking caches (each chain's `tracking/` and the
 # rows' `runs/tracking/`, re-tracked from the saved models when needed: seeded, the same
 # numbers) and each chain's D_incre (`increments/`)
-# where no finished iteration used any (a resumed run truncates it to that count, 0).
+# where no finished iteration used any (a resumed run truncates it to that count, 0), and
+# the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, scripts/queue_rows.py).
 set -uo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
 queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
@@ -38,6 +39,9 @@ import json, pathlib, sys
 for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
     if chain.name == "tracking":  # the rows' tracking caches (replay, ppo, evaluations)
         print("--exclude=runs/tracking")
+        continue
+    if ".before-" in chain.name:  # stale runs set aside by a rerun (queue_rows.py)
+        print(f"--exclude=runs/{chain.name}")
         continue
     print(f"--exclude=runs/{chain.name}/tracking")
     state = chain / "state.json"

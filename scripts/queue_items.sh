@@ -1,6 +1,6 @@
 # The items of a row-queue file (scripts/row_queue.sh), shared by row_queue.sh and
-# carry_queue.sh. Each line of a queue file: `<seed> <out_dir> <row>[,<row>...] [<config>]`;
-# `#` comments.
+# carry_queue.sh. Each line of a queue file:
+# `<seed> <out_dir> <row>[,<row>...] [<config>] [after=<commit>]`; `#` comments.
 
 queue_open() {  # "$1" the queue file (default flat-go2-cpu.txt): cd to the repository root,
   # set QUEUE (exit 2 if it is missing), install/activate the environment, make runs/queue
@@ -12,34 +12,46 @@ queue_open() {  # "$1" the queue file (default flat-go2-cpu.txt): cd to the repo
   mkdir -p runs/queue
 }
 
-missing() {  # prints the rows of "$2" (comma-separated) not yet in "$1"/metrics.json
-  python - "$1" "$2" <<'EOF'
-import json, pathlib, sys
-path = pathlib.Path(sys.argv[1]) / "metrics.json"
-have = set(json.loads(path.read_text())["rows"]) if path.exists() else set()
-print(",".join(r for r in sys.argv[2].split(",") if r not in have))
-EOF
+missing() {  # prints the rows of "$2" (comma-separated) not yet in "$1"/metrics.json, or,
+  # with "$3" a commit (an item's after=), written by code older than it
+  python scripts/queue_rows.py missing "$1" "$2" ${3:+--after "$3"}
 }
 
-queue_item_name() {  # "$1" seed, "$2" rows, "$3" config (may be empty) -> the lock/log name
-  local seed="$1" rows="$2" config="${3:-}"
-  echo "${config:+$config-}${seed}-${rows//,/+}"
+queue_options() {  # "$1" "$2": the columns after an item's rows -> ITEM_CONFIG, ITEM_AFTER
+  # (`[<config>] [after=<commit>]`: a config name, and/or the commit before which its rows
+  # are stale and run again)
+  ITEM_CONFIG="" ITEM_AFTER=""
+  local column
+  for column in "$@"; do
+    case "$column" in
+      after=*) ITEM_AFTER="${column#after=}" ;;
+      ?*) ITEM_CONFIG="$column" ;;
+    esac
+  done
+}
+
+queue_item_name() {  # "$1" seed, "$2" rows, "$3" config, "$4" after (may be empty) -> the
+  # lock/log name
+  local seed="$1" rows="$2" config="${3:-}" after="${4:-}"
+  echo "${config:+$config-}${seed}-${rows//,/+}${after:+-after-$after}"
 }
 
 queue_unfinished_dirs() {  # the out_dirs of queue "$1" with an item still missing rows
-  local seed out rows config
-  while read -r seed out rows config; do
+  local seed out rows config after
+  while read -r seed out rows config after; do
     case "$seed" in ''|'#'*) continue ;; esac
-    [ -n "$(missing "$out" "$rows")" ] && echo "$out"
+    queue_options "$config" "$after"
+    [ -n "$(missing "$out" "$rows" "$ITEM_AFTER")" ] && echo "$out"
   done <"$1" | awk '!seen[$0]++'
 }
 
 queue_item_names() {  # the names of queue "$1"'s unfinished items writing to out_dir "$2"
-  local seed out rows config
-  while read -r seed out rows config; do
+  local seed out rows config after
+  while read -r seed out rows config after; do
     case "$seed" in ''|'#'*) continue ;; esac
-    [ "$out" = "$2" ] && [ -n "$(missing "$out" "$rows")" ] \
-      && queue_item_name "$seed" "$rows" "$config"
+    queue_options "$config" "$after"
+    [ "$out" = "$2" ] && [ -n "$(missing "$out" "$rows" "$ITEM_AFTER")" ] \
+      && queue_item_name "$seed" "$rows" "$ITEM_CONFIG" "$ITEM_AFTER"
   done <"$1"
 }
 

@@ -4,11 +4,15 @@
 #
 #     bash scripts/row_queue.sh [QUEUE_FILE]     # default: scripts/queues/flat-go2-cpu.txt
 #
-# Each line of the queue file: `<seed> <out_dir> <row>[,<row>...] [<config>]`, `<config>` a
-# reproduction config (`recipes/reproduce/config/`, default flat-go2); the reference rows
-# (replay, ppo) go to `reference_rows`, the others to `rows`. An item is done when every one
-# of its rows is in `<out_dir>/metrics.json`; a running item holds a lock
-# (`runs/queue/[<config>-]<seed>-<rows>.lock`), so a second copy of this script on the other
+# Each line of the queue file: `<seed> <out_dir> <row>[,<row>...] [<config>] [after=<commit>]`,
+# `<config>` a reproduction config (`recipes/reproduce/config/`, default flat-go2); the
+# reference rows (replay, ppo) go to `reference_rows`, the others to `rows`. An item is done
+# when every one of its rows is in `<out_dir>/metrics.json`; with `after=<commit>`, when each
+# was also written by code that contains <commit> (the `commit` a reproduction records on
+# each row): a rerun after a fix, whose stale runs are first set aside
+# (`scripts/queue_rows.py set-aside`: the old models are not resumed). A running item holds
+# a lock (`runs/queue/[<config>-]<seed>-<rows>[-after-<commit>].lock`), so a second copy of
+# this script on the other
 # core takes the next free item and the two never run the same call. A call stopped midway
 # resumes from its committed iterations (`docs/recipes/reproduce.md`, "Rows added in a later
 # sitting"). One thread per call (two copies fill two cores); logs beside the locks
@@ -41,10 +45,13 @@ drop_carried() {  # removes out_dir "$1"'s carried runs/ once every item writing
   fi
 }
 
-while read -r seed out rows config; do
+while read -r seed out rows config after; do
   case "$seed" in ''|'#'*) continue ;; esac
-  [ -n "$(missing "$out" "$rows")" ] || { drop_carried "$out"; continue; }
-  name="$(queue_item_name "$seed" "$rows" "$config")"
+  queue_options "$config" "$after"
+  config="$ITEM_CONFIG" after="$ITEM_AFTER"
+  need="$(missing "$out" "$rows" "$after")" || { echo "cannot read $out's rows" >&2; exit 4; }
+  [ -n "$need" ] || { drop_carried "$out"; continue; }
+  name="$(queue_item_name "$seed" "$rows" "$config" "$after")"
   exec 9>"runs/queue/$name.lock"
   if ! flock -n 9; then echo "skip $name: running elsewhere"; continue; fi
   echo "=== $(date -u +%FT%TZ) $name -> $out"
@@ -59,6 +66,9 @@ while read -r seed out rows config; do
           && echo "restored $out/runs from $carried"
       fi
     ) 8>"runs/queue/$(basename "$carried").lock" || exit 1
+  fi
+  if [ -n "$after" ]; then  # a rerun: its stale models and caches moved aside, not resumed
+    python scripts/queue_rows.py set-aside "$out" "$rows" --after "$after" || exit 4
   fi
   read -r learned reference <<<"$(row_args "$rows")"
   ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py \

@@ -5,8 +5,10 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
+import sys
 import time
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -77,7 +79,6 @@ def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> No
     """A typo in a queue file would stop a sitting's queue hours in; check each item here:
     an integer seed, a reproduction config that exists, rows the reproduction knows, and the
     out_dir that config's suite writes for that seed (``results/<suite>/cpu/seed<seed>``)."""
-    import sys
 
     import yaml
 
@@ -94,7 +95,10 @@ def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> No
                 continue
             where = f"{path.name}:{number}"
             seed, out_dir, rows, *rest = line.split()
-            config = rest[0] if rest else "flat-go2"
+            after = [c for c in rest if c.startswith("after=")]
+            config = next((c for c in rest if not c.startswith("after=")), "flat-go2")
+            assert len(rest) - len(after) <= 1 and len(after) <= 1, where
+            assert all(re.fullmatch(r"after=[0-9a-f]{7,40}", c) for c in after), where
             assert seed.isdigit(), where
             assert (configs / f"{config}.yaml").exists(), where
             suite = yaml.safe_load((configs / f"{config}.yaml").read_text()).get("suite")
@@ -185,3 +189,96 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     done = script("row_queue.sh")
     assert done.returncode == 0, done.stderr[-2000:]
     assert not packed.exists() and "removed" in done.stdout
+
+
+def _git(repo: pathlib.Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t",
+                           *args], capture_output=True, text=True, check=True).stdout.strip()
+
+
+def _history(repo: pathlib.Path, commits: int) -> list[str]:
+    """A repository of ``commits`` commits, oldest first."""
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    shas = []
+    for k in range(commits):
+        (repo / "f").write_text(str(k))
+        _git(repo, "add", "f")
+        _git(repo, "commit", "-q", "-m", str(k))
+        shas.append(_git(repo, "rev-parse", "HEAD"))
+    return shas
+
+
+def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_aside(
+        tmp_path) -> None:
+    """``after=<commit>``: a row written before <commit> (or with no recorded commit) is run
+    again, its chain's models and tracking caches moved to ``runs/<chain>.before-<commit>``
+    once (a resumed rerun keeps its own files); a row written at or after <commit> is done."""
+    old, fix, new = _history(tmp_path / "repo", 3)
+    out = tmp_path / f"seed3-{tmp_path.name}"
+    runs = out / "runs"
+    (runs / "dkrl" / "models").mkdir(parents=True)
+    (runs / "dkrl" / "models" / "T0.pt").write_bytes(b"old model")
+    (runs / "tracking").mkdir()
+    for cache in ("dkrl-T0.pt", "dkrl-T0.partial.pt", "dkuc-T0.pt"):
+        (runs / "tracking" / cache).write_bytes(b"cache")
+    (out / "metrics.json").write_text(json.dumps({"rows": {
+        "dkrl": {"commit": old}, "dkuc": {"commit": new}, "nndm": {}, "dkac": {"commit": fix}}}))
+    env = {**os.environ, "TKOOP_QUEUE_DRY_RUN": "1", "TKOOP_QUEUE_REPO": str(tmp_path / "repo")}
+
+    def rows_missing(rows: str, after: str | None) -> str:
+        return subprocess.run(
+            [sys.executable, str(ROOT / "scripts" / "queue_rows.py"), "missing", str(out), rows,
+             *(["--after", after] if after else [])], env=env, capture_output=True,
+            text=True, check=True).stdout.strip()
+
+    assert rows_missing("dkrl,dkuc,nndm,dkac", None) == ""
+    assert rows_missing("dkrl,dkuc,nndm,dkac", fix) == "dkrl,nndm"  # old, and none recorded
+    assert rows_missing("dkuc,dkac", fix[:7]) == ""  # a short sha names the same commit
+
+    tag = tmp_path.name
+    queue = tmp_path / "queue.txt"
+    queue.write_text(f"3 {out} dkrl {tag} after={fix[:7]}\n3 {out} dkuc {tag} after={fix}\n")
+    lock_dir = ROOT / "runs" / "queue"
+    name = f"{tag}-3-dkrl-after-{fix[:7]}"
+    try:
+        first = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(queue)],
+                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+                               check=False)
+        call = (lock_dir / f"{name}.log").read_text()
+        (runs / "dkrl" / "models").mkdir(parents=True, exist_ok=True)  # the rerun's first
+        (runs / "dkrl" / "models" / "T0.partial.pt").write_bytes(b"the rerun's epochs")
+        again = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(queue)],
+                               cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+                               check=False)
+    finally:
+        for suffix in (".lock", ".log"):
+            (lock_dir / f"{name}{suffix}").unlink(missing_ok=True)
+    assert first.returncode == 0 and again.returncode == 0, first.stderr[-2000:]
+    ran = [line.split()[2] for line in first.stdout.splitlines()
+           if line.startswith("=== ") and "->" in line]
+    assert ran == [name]  # dkuc was written after the fix
+    assert f"--config-name {tag} seed=3 out_dir={out}" in call and "rows=[dkrl]" in call
+    aside = runs / f"dkrl.before-{fix[:7]}"
+    assert (aside / "dkrl" / "models" / "T0.pt").read_bytes() == b"old model"
+    assert sorted(p.name for p in (aside / "tracking").iterdir()) == [
+        "dkrl-T0.partial.pt", "dkrl-T0.pt"]
+    assert (runs / "tracking" / "dkuc-T0.pt").is_file()  # another chain's cache stays
+    assert (runs / "dkrl" / f"rerun-after-{fix[:7]}").is_file()
+    assert not (runs / "dkrl" / "models" / "T0.pt").exists()
+    # the second sitting resumed the rerun: its files stay where they are
+    assert (runs / "dkrl" / "models" / "T0.partial.pt").read_bytes() == b"the rerun's epochs"
+    assert "set aside" not in again.stdout
+
+
+def test_a_reproduction_records_the_commit_it_runs_and_whether_its_code_is_dirty(
+        tmp_path) -> None:
+    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
+    from reproduce_settings import code_version
+
+    assert code_version(tmp_path) == {"commit": None, "code_dirty": None}  # not a checkout
+    (sha,) = _history(tmp_path / "repo", 1)
+    assert code_version(tmp_path / "repo") == {"commit": sha, "code_dirty": False}
+    (tmp_path / "repo" / "tkoop").mkdir()
+    (tmp_path / "repo" / "tkoop" / "x.py").write_text("")  # untracked code counts
+    assert code_version(tmp_path / "repo") == {"commit": sha, "code_dirty": True}

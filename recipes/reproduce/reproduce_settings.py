@@ -8,6 +8,7 @@ import contextlib
 import fcntl
 import json
 import pathlib
+import subprocess
 from collections.abc import Iterator
 
 from omegaconf import DictConfig, OmegaConf
@@ -21,6 +22,27 @@ FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir"
              "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
 # where the shards run never changes a number (tkoop.sharded_tracking); their size does
 FREE_SHARD_KEYS = ("workers", "backend", "ray_init_config")
+
+
+def code_version(root: pathlib.Path = pathlib.Path(__file__).resolve().parents[2]) -> dict:
+    """The code a call runs: ``{"commit": HEAD or None (not a git checkout), "code_dirty":
+    uncommitted changes under tkoop/, recipes/ or scripts/}``, recorded on each row it
+    writes so that a queue can rerun the rows older than a fix (``after=`` in
+    ``scripts/row_queue.sh``)."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", "-C", str(root), *args], capture_output=True,
+                                 text=True, check=False, timeout=30)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return out.stdout.strip() if out.returncode == 0 else None
+    commit = git("rev-parse", "HEAD")
+    dirty = git("status", "--porcelain", "--", "tkoop", "recipes", "scripts")
+    return {"commit": commit, "code_dirty": bool(dirty) if commit else None}
+
+
+# read when the call starts: a commit made while it runs is not the code it runs
+CODE_VERSION = code_version()
 
 
 def settings_changed(saved: dict, current: dict, prefix: str = "") -> list[str]:
