@@ -24,8 +24,11 @@ source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
 queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
 mkdir -p "${TKOOP_QUEUE_CARRY_DIR:-checkpoints/queue}"
 
-for out in $(queue_unfinished_dirs "$QUEUE"); do
-  for name in $(queue_item_names "$QUEUE" "$out"); do
+unfinished="$(queue_unfinished_dirs "$QUEUE")" \
+  || { echo "cannot read the rows of $QUEUE's items (see above)" >&2; exit 4; }
+for out in $unfinished; do
+  names="$(queue_item_names "$QUEUE" "$out")" || exit 4
+  for name in $names; do
     if ! flock -n "runs/queue/$name.lock" true 2>/dev/null; then
       echo "item $name is running (its lock runs/queue/$name.lock is held): stop the queue" \
            "first, then carry" >&2
@@ -52,7 +55,7 @@ EOF
 }
 
 carried=0
-for out in $(queue_unfinished_dirs "$QUEUE"); do
+for out in $unfinished; do
   [ -d "$out/runs" ] || continue
   dest="$(queue_carry_file "$out")"
   mapfile -t excludes < <(slim_excludes "$out")

@@ -37,22 +37,27 @@ queue_item_name() {  # "$1" seed, "$2" rows, "$3" config, "$4" after (may be emp
 }
 
 queue_unfinished_dirs() {  # the out_dirs of queue "$1" with an item still missing rows
-  local seed out rows config after
+  # (fails when an item's rows cannot be read, rather than count it done)
+  local seed out rows config after need
   while read -r seed out rows config after; do
     case "$seed" in ''|'#'*) continue ;; esac
     queue_options "$config" "$after"
-    [ -n "$(missing "$out" "$rows" "$ITEM_AFTER")" ] && echo "$out"
+    need="$(missing "$out" "$rows" "$ITEM_AFTER")" || exit 1  # the pipeline's subshell
+    [ -n "$need" ] && echo "$out"
   done <"$1" | awk '!seen[$0]++'
 }
 
 queue_item_names() {  # the names of queue "$1"'s unfinished items writing to out_dir "$2"
-  local seed out rows config after
+  # (fails when an item's rows cannot be read)
+  local seed out rows config after need
   while read -r seed out rows config after; do
     case "$seed" in ''|'#'*) continue ;; esac
+    [ "$out" = "$2" ] || continue
     queue_options "$config" "$after"
-    [ "$out" = "$2" ] && [ -n "$(missing "$out" "$rows" "$ITEM_AFTER")" ] \
-      && queue_item_name "$seed" "$rows" "$ITEM_CONFIG" "$ITEM_AFTER"
+    need="$(missing "$out" "$rows" "$ITEM_AFTER")" || return 1
+    [ -n "$need" ] && queue_item_name "$seed" "$rows" "$ITEM_CONFIG" "$ITEM_AFTER"
   done <"$1"
+  return 0
 }
 
 queue_carry_file() {  # out_dir "$1" -> where carry_queue.sh packs its runs/

@@ -10,11 +10,14 @@ COMMIT: its entry has no ``commit`` (rows written before reproductions recorded 
 COMMIT is not an ancestor of it (``git merge-base --is-ancestor``).
 
 ``set-aside`` prepares such a rerun: each stale row's chain (``runs/<chain>/``, its models
-and records, and its tracking caches ``runs/tracking/<chain>-T<j>*.pt``) moves to
+and records, and the caches made from them: ``runs/tracking/<chain>-T<j>*.pt`` and the
+tuning rows' ``<key>-<chain>-T<j>*.pt`` there and in ``runs/mpc_learning/``) moves to
 ``runs/<chain>.before-<COMMIT>/``, so that the reproduction trains the chain again instead
 of resuming the old models; ``runs/<chain>/rerun-after-<COMMIT>`` marks the new run, so a
 call stopped midway and resumed in a later sitting keeps its own epochs. Reference rows
 (replay, ppo) have no chain: their tracking caches ``runs/tracking/<row>*.pt`` move.
+COMMIT is a full sha (it names folders, markers and the queue's locks). Assumes the
+reproduction's default ``runs_dir`` (``<out_dir>/runs``).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import argparse
 import json
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -45,7 +49,18 @@ def is_ancestor(older: str, newer: str) -> bool:
     return out.returncode == 0
 
 
+def check_commit(after: str) -> str:
+    """``after`` must be a full sha: it names the set-aside folders, markers and locks, so
+    two spellings of one commit would be two reruns."""
+    if not re.fullmatch(r"[0-9a-f]{40}", after):
+        raise SystemExit(f"queue_rows.py: after={after} is not a full commit sha; write "
+                         f"after=$(git rev-parse {after}) in the queue file")
+    return after
+
+
 def missing(out_dir: pathlib.Path, rows: list[str], after: str | None) -> list[str]:
+    if after:
+        check_commit(after)
     path = out_dir / "metrics.json"
     have = json.loads(path.read_text())["rows"] if path.exists() else {}
     stale = [r for r in rows if r not in have]
@@ -62,14 +77,26 @@ def set_aside(out_dir: pathlib.Path, rows: list[str], after: str) -> list[str]:
         raise SystemExit(f"queue_rows.py: rows learned through the MPC ({tuned}) cannot be "
                          f"rerun with after=; delete their runs/mpc_learning/ caches by hand")
     runs, moved = out_dir / "runs", []
-    for r in missing(out_dir, rows, after):
+    stale = missing(out_dir, rows, after)
+    chains = {ROWS[r].chain for r in stale} - {None}
+    bootstrapped = {c for c in ("no_data_increment", "no_dim_increment")
+                    if (runs / c).exists() and c not in chains}
+    if "incremental" in chains and bootstrapped:
+        raise SystemExit(f"queue_rows.py: the ablations {sorted(bootstrapped)} start from "
+                         f"Algorithm 1's T(0): rerun their rows in the same item as Algorithm "
+                         f"1's, or set their runs/ aside by hand")
+    for r in stale:
         chain = ROWS[r].chain
         name = chain or r
         marker = runs / name / f"rerun-after-{after}"
         if marker.exists():  # this rerun's own run (or its chain's, set aside for a row
             continue  # listed before), resumed
         aside = runs / f"{name}.before-{after}"
-        caches = sorted((runs / "tracking").glob(f"{chain}-T*.pt" if chain else f"{r}*.pt"))
+        # tracking caches: <chain>-T<j>.pt, the tuning rows' <key>-<chain>-T<j>.pt (also in
+        # mpc_learning/, with the learned weights); a reference row's <row>.pt
+        caches = sorted(p for folder in ("tracking", "mpc_learning") for pattern in (
+            (f"{chain}-T*.pt", f"*-{chain}-T*.pt") if chain else (f"{r}.pt", f"{r}.*.pt"))
+            for p in (runs / folder).glob(pattern))
         if (runs / name).exists() or caches:
             if aside.exists():
                 raise SystemExit(f"queue_rows.py: {aside} exists but {marker} does not: move "
@@ -78,8 +105,8 @@ def set_aside(out_dir: pathlib.Path, rows: list[str], after: str) -> list[str]:
             if (runs / name).exists():
                 shutil.move(str(runs / name), str(aside / name))
             for cache in caches:
-                (aside / "tracking").mkdir(exist_ok=True)
-                shutil.move(str(cache), str(aside / "tracking" / cache.name))
+                (aside / cache.parent.name).mkdir(exist_ok=True)
+                shutil.move(str(cache), str(aside / cache.parent.name / cache.name))
             moved.append(str(aside))
         marker.parent.mkdir(parents=True, exist_ok=True)
         marker.touch()

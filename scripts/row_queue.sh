@@ -37,12 +37,16 @@ row_args() {  # "$1" (comma-separated rows) -> "rows=[...] reference_rows=[...]"
   echo "rows=[${learned[*]}] reference_rows=[${reference[*]}]"
 }
 
-drop_carried() {  # removes out_dir "$1"'s carried runs/ once every item writing there is done
-  local carried
+drop_carried() {  # removes out_dir "$1"'s carried runs/ once every item writing there, in
+  # this queue and every committed one, is done (two queues may share an out_dir)
+  local carried queue names
   carried="$(queue_carry_file "$1")"
-  if [ -f "$carried" ] && [ -z "$(queue_item_names "$QUEUE" "$1")" ]; then
-    rm -f "$carried" && echo "every item of $1 is done: removed $carried (commit it)"
-  fi
+  [ -f "$carried" ] || return 0
+  for queue in "$QUEUE" scripts/queues/*.txt; do
+    names="$(queue_item_names "$queue" "$1")" || return 0  # unreadable: keep it
+    [ -z "$names" ] || return 0
+  done
+  rm -f "$carried" && echo "every item of $1 is done: removed $carried (commit it)"
 }
 
 while read -r seed out rows config after; do
@@ -79,6 +83,12 @@ while read -r seed out rows config after; do
   flock -u 9
   echo "=== $(date -u +%FT%TZ) $name rc=$rc (log runs/queue/$name.log)"
   [ "$rc" -eq 0 ] || exit "$rc"
+  if [ -n "$after" ] && [ -z "${TKOOP_QUEUE_DRY_RUN:-}" ] \
+      && [ -n "$(missing "$out" "$rows" "$after")" ]; then  # else it would rerun forever
+    echo "$name ran but its rows still count as older than $after: the reproduction" \
+         "recorded no commit (not a git checkout?); see runs/queue/$name.log" >&2
+    exit 5
+  fi
   drop_carried "$out"
 done <"$QUEUE"
 echo "queue $QUEUE: nothing left to run here"

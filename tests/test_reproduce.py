@@ -94,6 +94,12 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     assert all(rows[r]["increment_tracking"] is None for r in ("dkuc", "nndm", "replay"))
     for row in ("incremental", "dkrl", "nndm"):
         assert set(rows[row]["E_pre"]) == {"1", "3", "6", "9", "12", "15"}
+    # every row records the code that made it (its chain's, here this checkout's HEAD)
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+                          text=True, check=False)
+    if head.returncode == 0:  # a git checkout
+        assert {row["commit"] for row in rows.values()} == {head.stdout.strip()}
+        assert (tmp_path / "runs" / "dkrl" / "code.json").is_file()
     for name, row in rows.items():
         assert set(row["tracking"]) == {"0.0", "1.0"}
         for m in row["tracking"].values():

@@ -98,7 +98,7 @@ def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> No
             after = [c for c in rest if c.startswith("after=")]
             config = next((c for c in rest if not c.startswith("after=")), "flat-go2")
             assert len(rest) - len(after) <= 1 and len(after) <= 1, where
-            assert all(re.fullmatch(r"after=[0-9a-f]{7,40}", c) for c in after), where
+            assert all(re.fullmatch(r"after=[0-9a-f]{40}", c) for c in after), where
             assert seed.isdigit(), where
             assert (configs / f"{config}.yaml").exists(), where
             suite = yaml.safe_load((configs / f"{config}.yaml").read_text()).get("suite")
@@ -226,21 +226,34 @@ def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_asi
         "dkrl": {"commit": old}, "dkuc": {"commit": new}, "nndm": {}, "dkac": {"commit": fix}}}))
     env = {**os.environ, "TKOOP_QUEUE_DRY_RUN": "1", "TKOOP_QUEUE_REPO": str(tmp_path / "repo")}
 
-    def rows_missing(rows: str, after: str | None) -> str:
+    def rows_missing(rows: str, after: str | None) -> subprocess.CompletedProcess:
         return subprocess.run(
             [sys.executable, str(ROOT / "scripts" / "queue_rows.py"), "missing", str(out), rows,
              *(["--after", after] if after else [])], env=env, capture_output=True,
-            text=True, check=True).stdout.strip()
+            text=True, check=False)
 
-    assert rows_missing("dkrl,dkuc,nndm,dkac", None) == ""
-    assert rows_missing("dkrl,dkuc,nndm,dkac", fix) == "dkrl,nndm"  # old, and none recorded
-    assert rows_missing("dkuc,dkac", fix[:7]) == ""  # a short sha names the same commit
+    assert rows_missing("dkrl,dkuc,nndm,dkac", None).stdout.strip() == ""
+    # old, and none recorded
+    assert rows_missing("dkrl,dkuc,nndm,dkac", fix).stdout.strip() == "dkrl,nndm"
+    short = rows_missing("dkuc", fix[:7])  # one commit, two spellings: two reruns; refused
+    assert short.returncode != 0 and "not a full commit sha" in short.stderr
+    (out / "metrics.json").write_text(json.dumps({"rows": {  # a commit this history lacks
+        "dkrl": {"commit": old}, "dkuc": {"commit": "f" * 40}, "nndm": {}, "dkac": {}}}))
+    unknown = rows_missing("dkuc", fix)
+    assert unknown.returncode != 0 and "git cannot compare" in unknown.stderr
+    queue = tmp_path / "queue.txt"
+    queue.write_text(f"3 {out} dkuc {tmp_path.name} after={fix}\n")
+    carry = subprocess.run(["bash", str(ROOT / "scripts/carry_queue.sh"), str(queue)], cwd=ROOT,
+                           env={**env, "TKOOP_QUEUE_CARRY_DIR": str(tmp_path / "carried")},
+                           capture_output=True, text=True, timeout=300, check=False)
+    assert carry.returncode == 4 and "cannot read" in carry.stderr  # not "nothing to carry"
+    (out / "metrics.json").write_text(json.dumps({"rows": {
+        "dkrl": {"commit": old}, "dkuc": {"commit": new}, "nndm": {}, "dkac": {"commit": fix}}}))
 
     tag = tmp_path.name
-    queue = tmp_path / "queue.txt"
-    queue.write_text(f"3 {out} dkrl {tag} after={fix[:7]}\n3 {out} dkuc {tag} after={fix}\n")
+    queue.write_text(f"3 {out} dkrl {tag} after={fix}\n3 {out} dkuc {tag} after={fix}\n")
     lock_dir = ROOT / "runs" / "queue"
-    name = f"{tag}-3-dkrl-after-{fix[:7]}"
+    name = f"{tag}-3-dkrl-after-{fix}"
     try:
         first = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(queue)],
                                cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
@@ -259,12 +272,12 @@ def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_asi
            if line.startswith("=== ") and "->" in line]
     assert ran == [name]  # dkuc was written after the fix
     assert f"--config-name {tag} seed=3 out_dir={out}" in call and "rows=[dkrl]" in call
-    aside = runs / f"dkrl.before-{fix[:7]}"
+    aside = runs / f"dkrl.before-{fix}"
     assert (aside / "dkrl" / "models" / "T0.pt").read_bytes() == b"old model"
     assert sorted(p.name for p in (aside / "tracking").iterdir()) == [
         "dkrl-T0.partial.pt", "dkrl-T0.pt"]
     assert (runs / "tracking" / "dkuc-T0.pt").is_file()  # another chain's cache stays
-    assert (runs / "dkrl" / f"rerun-after-{fix[:7]}").is_file()
+    assert (runs / "dkrl" / f"rerun-after-{fix}").is_file()
     assert not (runs / "dkrl" / "models" / "T0.pt").exists()
     # the second sitting resumed the rerun: its files stay where they are
     assert (runs / "dkrl" / "models" / "T0.partial.pt").read_bytes() == b"the rerun's epochs"
@@ -282,3 +295,52 @@ def test_a_reproduction_records_the_commit_it_runs_and_whether_its_code_is_dirty
     (tmp_path / "repo" / "tkoop").mkdir()
     (tmp_path / "repo" / "tkoop" / "x.py").write_text("")  # untracked code counts
     assert code_version(tmp_path / "repo") == {"commit": sha, "code_dirty": True}
+
+
+def test_setting_algorithm_1_aside_takes_its_tuned_caches_and_refuses_lone_ablations(
+        tmp_path) -> None:
+    (old, fix) = _history(tmp_path / "repo", 2)
+    env = {**os.environ, "TKOOP_QUEUE_REPO": str(tmp_path / "repo")}
+    out, runs = tmp_path / "seed0", tmp_path / "seed0" / "runs"
+    for folder, names in (("tracking", ["incremental-T2.pt", "learned_cost-incremental-T2.pt",
+                                        "no_dim_increment-T1.pt", "replay.pt"]),
+                          ("mpc_learning", ["learned_cost-dagger-incremental-T2.pt"]),
+                          ("incremental", ["state.json"]), ("no_dim_increment", ["state.json"])):
+        (runs / folder).mkdir(parents=True)
+        for name in names:
+            (runs / folder / name).write_text(name)
+    (out / "metrics.json").write_text(json.dumps({"rows": {"incremental": {"commit": old}}}))
+
+    def set_aside(rows: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, str(ROOT / "scripts" / "queue_rows.py"),
+                               "set-aside", str(out), rows, "--after", fix], env=env,
+                              capture_output=True, text=True, check=False)
+
+    lone = set_aside("incremental")  # the ablation's T(0) is Algorithm 1's old one
+    assert lone.returncode != 0 and "no_dim_increment" in lone.stderr
+    assert (runs / "incremental" / "state.json").is_file()  # nothing moved
+    both = set_aside("incremental,no_dim_increment")
+    assert both.returncode == 0, both.stderr
+    aside = runs / f"incremental.before-{fix}"
+    assert sorted(p.relative_to(aside).as_posix() for p in aside.rglob("*.*")) == [
+        "incremental/state.json", "mpc_learning/learned_cost-dagger-incremental-T2.pt",
+        "tracking/incremental-T2.pt", "tracking/learned_cost-incremental-T2.pt"]
+    assert (runs / f"no_dim_increment.before-{fix}" / "tracking" /
+            "no_dim_increment-T1.pt").is_file()
+    assert (runs / "tracking" / "replay.pt").is_file()  # a reference row's cache stays
+
+
+def test_a_chain_is_stamped_with_the_code_that_started_it(tmp_path) -> None:
+    """A row's commit is its chain's (``runs/<chain>/code.json``): a chain resumed from a run
+    made before runs recorded their code stays unknown, whatever code resumes it."""
+    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
+    from reproduce_settings import CODE_VERSION, UNKNOWN_CODE, chain_code, stamp_new_chain
+
+    fresh, old, ablation = (tmp_path / n for n in ("dkrl", "dkuc", "no_dim_increment"))
+    stamp_new_chain(fresh)
+    assert chain_code(fresh) == CODE_VERSION
+    (old / "models").mkdir(parents=True)  # an older run, resumed
+    stamp_new_chain(old)
+    assert chain_code(old) == UNKNOWN_CODE and not (old / "code.json").exists()
+    stamp_new_chain(ablation, source=old)  # starts from another chain's T(0)
+    assert chain_code(ablation) == UNKNOWN_CODE and (ablation / "code.json").is_file()

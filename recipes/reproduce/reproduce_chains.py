@@ -12,6 +12,7 @@ import time
 import hydra
 from omegaconf import DictConfig, OmegaConf
 from reproduce_rows import CHAINS, ROWS, Row
+from reproduce_settings import stamp_new_chain
 from torchrl.record.loggers import get_logger
 
 from tkoop.errors import TkoopConfigError
@@ -182,6 +183,8 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
                             min_improvement=float(cfg.algorithm.min_improvement),
                             patience=patience)
     runner = runner_for(cfg, suite, chain.method)
+    bootstrap = name != "incremental" and chain.iterate and "incremental" in learners
+    stamp_new_chain(runs / name, learners["incremental"].dir if bootstrap else None)
     learner = IncrementalLearner(
         runs / name, suite.initial, suite.train_ids, inc, train=runner.train,
         track=runner.track_increment_refs, evaluate=runner.evaluate,
@@ -190,7 +193,7 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
         name=name,
         track_last=every or any(ROWS[r].chain == name and ROWS[r].select ==
                                 "track_converge" for r in cfg.rows))
-    if name != "incremental" and chain.iterate and "incremental" in learners:
+    if bootstrap:
         learner.bootstrap(learners["incremental"], iterations=1)
     return learner
 

@@ -9,7 +9,7 @@ import pathlib
 import torch
 from omegaconf import DictConfig
 from reproduce_rows import CHAINS, LABELS, ROWS
-from reproduce_settings import CODE_VERSION, result_settings
+from reproduce_settings import UNKNOWN_CODE, result_settings
 
 from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
 from tkoop.reporting import (
@@ -33,7 +33,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
     for row, r in results.items():
         entry = {"label": LABELS[row], "tracking": r["eval"],
                  "increment_tracking": r.get("increment"),
-                 "tracking_seconds": r["seconds"], **CODE_VERSION}
+                 "tracking_seconds": r["seconds"], **r.get("code", UNKNOWN_CODE)}
         if r["chain"]:
             record = learners[r["chain"]].records[r["iteration"]]
             entry.update(chain=r["chain"], selected_iteration=r["iteration"],

@@ -38,11 +38,33 @@ def code_version(root: pathlib.Path = pathlib.Path(__file__).resolve().parents[2
         return out.stdout.strip() if out.returncode == 0 else None
     commit = git("rev-parse", "HEAD")
     dirty = git("status", "--porcelain", "--", "tkoop", "recipes", "scripts")
-    return {"commit": commit, "code_dirty": bool(dirty) if commit else None}
+    return {"commit": commit, "code_dirty": None if commit is None or dirty is None
+            else bool(dirty)}
 
 
 # read when the call starts: a commit made while it runs is not the code it runs
 CODE_VERSION = code_version()
+UNKNOWN_CODE = {"commit": None, "code_dirty": None}  # made before runs recorded their code
+
+
+def chain_code(run_dir: pathlib.Path) -> dict:
+    """The code that started chain ``run_dir`` (``runs/<chain>/code.json``), which its rows
+    are stamped with: a row whose model was resumed from an older run is as old as that
+    run, whatever code tracks it. :data:`UNKNOWN_CODE` for runs started before session 28."""
+    path = run_dir / "code.json"
+    return json.loads(path.read_text()) if path.is_file() else dict(UNKNOWN_CODE)
+
+
+def stamp_new_chain(run_dir: pathlib.Path, source: pathlib.Path | None = None) -> None:
+    """Writes ``code.json`` into a chain's run folder that holds no model or record yet:
+    this call's :data:`CODE_VERSION`, or, for a chain that starts from another's T(0)
+    (``source``, the ablations' bootstrap), that chain's code."""
+    if (run_dir / "code.json").exists() or (run_dir / "state.json").exists() or (
+            run_dir / "models").exists():
+        return
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(run_dir / "code.json",
+                      chain_code(source) if source is not None else CODE_VERSION)
 
 
 def settings_changed(saved: dict, current: dict, prefix: str = "") -> list[str]:

@@ -13,6 +13,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from reproduce_chains import loggers_for, runner_for, selected_iteration, track_increment_refs
 from reproduce_rows import CHAINS, LABELS, ROWS
+from reproduce_settings import CODE_VERSION, UNKNOWN_CODE, chain_code
 
 from tkoop.control.learning import ImitationConfig
 from tkoop.errors import TkoopConfigError
@@ -115,8 +116,10 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
         evaluation = row_evaluation(cfg, suite, learners, name, j, runs)
         common = {"chain": row.chain, "iteration": j,
                   "E_pre": evaluation.E_pre if evaluation else None}
-        if path.is_file():
-            results[name] = {**load_checkpoint(path), **common}
+        if row.chain:  # as old as the chain's run (a resumed model keeps its code)
+            common["code"] = chain_code(runs / row.chain)
+        if path.is_file():  # a reference row's cache keeps the code that tracked it
+            results[name] = {"code": dict(UNKNOWN_CODE), **load_checkpoint(path), **common}
             continue
         start = time.perf_counter()
         runner, model, controller = row_tracker(cfg, suite, learners, name, j, runs)
@@ -144,6 +147,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
             out["increment"] = runner.track(model, suite.increment_refs, 0.0,
                                             controller)["metrics"]
         out["seconds"] = before + time.perf_counter() - start
+        out["code"] = CODE_VERSION
         save_checkpoint(path, out)
         partial.unlink(missing_ok=True)
         results[name] = {**out, **common}
