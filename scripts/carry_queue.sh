@@ -14,11 +14,13 @@
 # process group, `kill -- -<pid>`; a stopped call loses at most one epoch). The datasets under
 # `data/` are not carried: the next sitting rebuilds them, equal to rounding (reproduce.md,
 # "Across machines and sittings"). Left out too, to keep the tar small (Flat-G1 after T(0):
-# 213 of its runs/' 222 MB, `du -sh`): the tracking caches (each chain's `tracking/` and the
-# rows' `runs/tracking/`, re-tracked from the saved models when needed: seeded, the same
-# numbers) and each chain's D_incre (`increments/`)
+# 213 of its runs/' 222 MB, `du -sh`): each chain's tracking caches (`<chain>/tracking/`,
+# re-tracked from the saved models when needed: seeded, the same numbers) and each chain's
+# D_incre (`increments/`)
 # where no finished iteration used any (a resumed run truncates it to that count, 0), and
 # the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, scripts/queue_rows.py).
+# The rows' `runs/tracking/` is kept: about 25 kB a row, and a protocol tracked there (its
+# `.partial.pt`) can be half an hour of a shooting MPC (NNDM on ANYmal-D: 10 s a step).
 set -uo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
 queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
@@ -40,8 +42,7 @@ slim_excludes() {  # "$1" out_dir: tar --exclude options for what a resumed call
   python - "$1" <<'EOF'
 import json, pathlib, sys
 for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
-    if chain.name == "tracking":  # the rows' tracking caches (replay, ppo, evaluations)
-        print("--exclude=runs/tracking")
+    if chain.name == "tracking":  # the rows' tracking caches: small, kept (see above)
         continue
     if ".before-" in chain.name:  # stale runs set aside by a rerun (queue_rows.py)
         print(f"--exclude=runs/{chain.name}")

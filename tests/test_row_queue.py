@@ -119,7 +119,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     model = out / "runs" / "incremental" / "models" / "T1.partial.pt"
     model.parent.mkdir(parents=True)
     model.write_bytes(bytes(range(256)) * 40)
-    # rebuilt on resume, so left out: tracking caches, and D_incre where no finished
+    # rebuilt on resume, so left out: the chains' tracking caches, and D_incre where no finished
     # iteration used any (the incremental chain's one record has 0 increment rows; the
     # ablation's second has 120, so its increments are kept)
     for chain, steps in (("incremental", [0]), ("no_dim_increment", [0, 120])):
@@ -129,8 +129,9 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
         (out / "runs" / chain / "increments" / "metadata.json").write_text("{}")
         (out / "runs" / chain / "state.json").write_text(json.dumps(
             {"records": [{"increment_steps": n} for n in steps]}))
-    (out / "runs" / "tracking").mkdir()
+    (out / "runs" / "tracking").mkdir()  # the rows' caches: kept, a protocol at a time
     (out / "runs" / "tracking" / "replay.pt").write_bytes(b"cache")
+    (out / "runs" / "tracking" / "nndm-T0.partial.pt").write_bytes(b"plain done")
     (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}}}))
     queue = tmp_path / "queue.txt"
     tag = tmp_path.name  # as <config>: unique item names (their locks live in runs/queue)
@@ -181,7 +182,8 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     assert not (runs / "incremental" / "increments").exists()
     assert (runs / "no_dim_increment" / "increments" / "metadata.json").read_text() == "{}"
     assert (runs / "incremental" / "state.json").is_file()
-    assert not (runs / "tracking").exists()
+    assert (runs / "tracking" / "replay.pt").read_bytes() == b"cache"
+    assert (runs / "tracking" / "nndm-T0.partial.pt").read_bytes() == b"plain done"
     assert f"out_dir={out}" in call and "rows=[incremental]" in call
     assert packed.is_file()  # the item still misses its row (a dry run adds none)
 
