@@ -21,6 +21,9 @@
 # the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, scripts/queue_rows.py).
 # The rows' `runs/tracking/` is kept: about 25 kB a row, and a protocol tracked there (its
 # `.partial.pt`) can be half an hour of a shooting MPC (NNDM on ANYmal-D: 10 s a step).
+# Left out as well: the models of every chain that no unfinished item writing to the out_dir
+# (in this queue or any committed one) reads, i.e. of rows already in `metrics.json` (a
+# baseline's model is 3-7 MB; their records stay); the ablations read Algorithm 1's T(0).
 set -uo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/queue_items.sh"
 queue_open "${1:-}"  # cd to the repository root, QUEUE, the environment
@@ -38,9 +41,23 @@ for out in $unfinished; do
     fi
   done
 done
-slim_excludes() {  # "$1" out_dir: tar --exclude options for what a resumed call rebuilds
-  python - "$1" <<'EOF'
+needed_rows() {  # "$1" out_dir: the rows still missing of every queue's items writing there,
+  # comma-separated (fails when an item's rows cannot be read)
+  local queue items
+  for queue in "$QUEUE" scripts/queues/*.txt; do
+    items="$(queue_dir_items "$queue" "$1")" || return 1
+    [ -z "$items" ] || cut -d' ' -f2 <<<"$items"
+  done | paste -sd,
+}
+slim_excludes() {  # "$1" out_dir, "$2" its needed rows: tar --exclude options for what a
+  # resumed call rebuilds or no item reads
+  python - "$1" "$2" <<'EOF'
 import json, pathlib, sys
+sys.path.insert(0, "recipes/reproduce")
+from reproduce_rows import CHAINS, ROWS
+needed = {ROWS[r].chain for r in sys.argv[2].split(",") if r} - {None}
+if any(CHAINS[c].method == "incremental" for c in needed):  # the ablations' shared T(0)
+    needed.add("incremental")
 for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
     if chain.name == "tracking":  # the rows' tracking caches: small, kept (see above)
         continue
@@ -48,6 +65,8 @@ for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if
         print(f"--exclude=runs/{chain.name}")
         continue
     print(f"--exclude=runs/{chain.name}/tracking")
+    if chain.name in CHAINS and chain.name not in needed:  # its rows are all done
+        print(f"--exclude=runs/{chain.name}/models")
     state = chain / "state.json"
     records = json.loads(state.read_text()).get("records", []) if state.is_file() else []
     if not records or not records[-1].get("increment_steps"):
@@ -59,7 +78,10 @@ carried=0
 for out in $unfinished; do
   [ -d "$out/runs" ] || continue
   dest="$(queue_carry_file "$out")"
-  mapfile -t excludes < <(slim_excludes "$out")
+  rows="$(needed_rows "$out")" || exit 4
+  excludes=()
+  listed="$(slim_excludes "$out" "$rows")" || exit 4
+  [ -z "$listed" ] || mapfile -t excludes <<<"$listed"
   tar -C "$out" "${excludes[@]}" -cf "$dest.tmp" runs && mv "$dest.tmp" "$dest" \
     || { rm -f "$dest.tmp"; exit 1; }
   echo "carried $out/runs -> $dest ($(du -h "$dest" | cut -f1))"

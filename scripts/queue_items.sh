@@ -47,17 +47,24 @@ queue_unfinished_dirs() {  # the out_dirs of queue "$1" with an item still missi
   done <"$1" | awk '!seen[$0]++'
 }
 
-queue_item_names() {  # the names of queue "$1"'s unfinished items writing to out_dir "$2"
-  # (fails when an item's rows cannot be read)
+queue_dir_items() {  # queue "$1"'s unfinished items writing to out_dir "$2", a line each:
+  # "<name> <rows still missing, comma-separated>" (fails when an item's rows cannot be read)
   local seed out rows config after need
   while read -r seed out rows config after; do
     case "$seed" in ''|'#'*) continue ;; esac
     [ "$out" = "$2" ] || continue
     queue_options "$config" "$after"
     need="$(missing "$out" "$rows" "$ITEM_AFTER")" || return 1
-    [ -n "$need" ] && queue_item_name "$seed" "$rows" "$ITEM_CONFIG" "$ITEM_AFTER"
+    [ -n "$need" ] && echo "$(queue_item_name "$seed" "$rows" "$ITEM_CONFIG" "$ITEM_AFTER") $need"
   done <"$1"
   return 0
+}
+
+queue_item_names() {  # the names of queue "$1"'s unfinished items writing to out_dir "$2"
+  # (fails when an item's rows cannot be read)
+  local items
+  items="$(queue_dir_items "$1" "$2")" || return 1
+  [ -z "$items" ] || cut -d' ' -f1 <<<"$items"
 }
 
 queue_carry_file() {  # out_dir "$1" -> where carry_queue.sh packs its runs/

@@ -129,6 +129,10 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
         (out / "runs" / chain / "increments" / "metadata.json").write_text("{}")
         (out / "runs" / chain / "state.json").write_text(json.dumps(
             {"records": [{"increment_steps": n} for n in steps]}))
+    done_model = out / "runs" / "dkuc" / "models" / "T0.pt"  # its row is in metrics.json:
+    done_model.parent.mkdir(parents=True)  # no item reads the model, so it stays behind
+    done_model.write_bytes(b"weights")
+    (out / "runs" / "dkuc" / "state.json").write_text(json.dumps({"records": []}))
     (out / "runs" / "tracking").mkdir()  # the rows' caches: kept, a protocol at a time
     (out / "runs" / "tracking" / "replay.pt").write_bytes(b"cache")
     (out / "runs" / "tracking" / "nndm-T0.partial.pt").write_bytes(b"plain done")
@@ -182,6 +186,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     assert not (runs / "incremental" / "increments").exists()
     assert (runs / "no_dim_increment" / "increments" / "metadata.json").read_text() == "{}"
     assert (runs / "incremental" / "state.json").is_file()
+    assert not (runs / "dkuc" / "models").exists() and (runs / "dkuc" / "state.json").is_file()
     assert (runs / "tracking" / "replay.pt").read_bytes() == b"cache"
     assert (runs / "tracking" / "nndm-T0.partial.pt").read_bytes() == b"plain done"
     assert f"out_dir={out}" in call and "rows=[incremental]" in call
