@@ -78,7 +78,8 @@ def test_a_missing_queue_file_is_refused(tmp_path) -> None:
 def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> None:
     """A typo in a queue file would stop a sitting's queue hours in; check each item here:
     an integer seed, a reproduction config that exists, rows the reproduction knows, and the
-    out_dir that config's suite writes for that seed (``results/<suite>/cpu/seed<seed>``)."""
+    out_dir that config's suite writes for that seed (``results/<suite>/cpu/seed<seed>``, or
+    its ``mpc_learning/`` for the rows learned through the MPC, as ``learn.py`` writes)."""
 
     import yaml
 
@@ -102,8 +103,13 @@ def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> No
             assert seed.isdigit(), where
             assert (configs / f"{config}.yaml").exists(), where
             suite = yaml.safe_load((configs / f"{config}.yaml").read_text()).get("suite")
-            assert out_dir == f"results/{suite}/cpu/seed{seed}", where
             assert set(rows.split(",")) <= set(ROWS), where
+            seed_dir = f"results/{suite}/cpu/seed{seed}"
+            if any(ROWS[r].tuning for r in rows.split(",")):  # learn.py's tables: apart
+                assert out_dir == f"{seed_dir}/mpc_learning", where
+                assert {ROWS[r].chain for r in rows.split(",")} == {"incremental"}, where
+            else:
+                assert out_dir == seed_dir, where
             items += 1
     assert items > 0
 
