@@ -16,8 +16,8 @@
 # "Across machines and sittings"). Left out too, to keep the tar small (Flat-G1 after T(0):
 # 213 of its runs/' 222 MB, `du -sh`): each chain's tracking caches (`<chain>/tracking/`,
 # re-tracked from the saved models when needed: seeded, the same numbers) and each chain's
-# D_incre (`increments/`)
-# where no finished iteration used any (a resumed run truncates it to that count, 0), and
+# D_incre (`increments/`, 200 MB on Flat-Go2 after T(1): the resumed chain rebuilds it from
+# its saved models, tracking the increment references again, `IncrementalLearner.run`), and
 # the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, scripts/queue_rows.py).
 # The rows' `runs/tracking/` is kept: about 25 kB a row, and a protocol tracked there (its
 # `.partial.pt`) can be half an hour of a shooting MPC (NNDM on ANYmal-D: 10 s a step).
@@ -67,10 +67,7 @@ for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if
     print(f"--exclude=runs/{chain.name}/tracking")
     if chain.name in CHAINS and chain.name not in needed:  # its rows are all done
         print(f"--exclude=runs/{chain.name}/models")
-    state = chain / "state.json"
-    records = json.loads(state.read_text()).get("records", []) if state.is_file() else []
-    if not records or not records[-1].get("increment_steps"):
-        print(f"--exclude=runs/{chain.name}/increments")
+    print(f"--exclude=runs/{chain.name}/increments")  # rebuilt on resume (see above)
 EOF
 }
 

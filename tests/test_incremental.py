@@ -260,3 +260,49 @@ def test_the_last_iteration_can_go_untracked(tmp_path, initial) -> None:
     assert calls.calls["track"] == 2  # T(0) and T(1) feed D_incre; T(2)'s would feed nothing
     assert [r.increment_T_sur for r in records] == [1.0, 2.0, None]
     assert learner.best.iteration == 1 and learner.converged
+
+
+@pytest.mark.parametrize("tracking_gone", [False, True])
+def test_a_chain_carried_without_its_increments_rebuilds_them_and_ends_alike(
+        tmp_path, initial, tracking_gone) -> None:
+    """``scripts/carry_queue.sh`` leaves ``increments/`` (D_incre, hundreds of MB) and the
+    chain's ``tracking/`` behind; the resumed chain rebuilds D_incre(1..j) from the saved
+    tracking, or tracks T(j-1) again where that is gone too, and ends as an uninterrupted
+    run does."""
+    import shutil
+
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=2)
+    whole = _learner(tmp_path / "a", initial, cfg, Callables([1.0, 2.0, 3.0])).run(
+        progress=False)
+    _learner(tmp_path / "b", initial, cfg, Callables([1.0, 2.0, 3.0])).run(
+        progress=False, iterations=2)
+    shutil.rmtree(tmp_path / "b" / "increments")
+    if tracking_gone:
+        shutil.rmtree(tmp_path / "b" / "tracking")
+    later = Callables([1.0, 2.0, 3.0])
+    # the counter seeds Callables' tracking data: with tracking/ gone, T(0) and T(1) are
+    # tracked again (calls 1, 2, the same data as the first time); then T(2) (call 3)
+    later.calls["track"] = 0 if tracking_gone else 2
+    rest = _learner(tmp_path / "b", initial, cfg, later).run(progress=False)
+    assert later.calls == {"train": 1, "track": 3}  # T(2) alone trained
+    for got, want in zip(rest, whole):
+        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
+    a = TrajectoryDataset.load(tmp_path / "a" / "increments")
+    b = TrajectoryDataset.load(tmp_path / "b" / "increments")
+    assert len(a) == len(b) == whole[-1].increment_steps
+    assert torch.equal(a.rows.get("state"), b.rows.get("state"))
+
+
+def test_rebuilt_increments_that_disagree_with_the_records_are_refused(tmp_path,
+                                                                       initial) -> None:
+    import shutil
+
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=2)
+    _learner(tmp_path / "b", initial, cfg, Callables([1.0, 2.0, 3.0])).run(
+        progress=False, iterations=2)
+    shutil.rmtree(tmp_path / "b" / "increments")
+    state = json.loads((tmp_path / "b" / "state.json").read_text())
+    state["records"][1]["increment_steps"] += 1  # written with other tracking data
+    (tmp_path / "b" / "state.json").write_text(json.dumps(state))
+    with pytest.raises(TkoopDataError, match="rebuilding increments/ gave 23 rows for T\\(1\\)"):
+        _learner(tmp_path / "b", initial, cfg, Callables([1.0, 2.0, 3.0])).run(progress=False)

@@ -125,9 +125,9 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     model = out / "runs" / "incremental" / "models" / "T1.partial.pt"
     model.parent.mkdir(parents=True)
     model.write_bytes(bytes(range(256)) * 40)
-    # rebuilt on resume, so left out: the chains' tracking caches, and D_incre where no finished
-    # iteration used any (the incremental chain's one record has 0 increment rows; the
-    # ablation's second has 120, so its increments are kept)
+    # rebuilt on resume, so left out: the chains' tracking caches and D_incre, also where a
+    # finished iteration used some (the ablation's second record has 120 increment rows;
+    # tests/test_incremental.py checks the chain rebuilds them)
     for chain, steps in (("incremental", [0]), ("no_dim_increment", [0, 120])):
         (out / "runs" / chain / "tracking").mkdir(parents=True)
         (out / "runs" / chain / "tracking" / "T0.pt").write_bytes(b"cache")
@@ -190,7 +190,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     assert not (runs / "incremental" / "tracking").exists()
     assert not (runs / "no_dim_increment" / "tracking").exists()
     assert not (runs / "incremental" / "increments").exists()
-    assert (runs / "no_dim_increment" / "increments" / "metadata.json").read_text() == "{}"
+    assert not (runs / "no_dim_increment" / "increments").exists()
     assert (runs / "incremental" / "state.json").is_file()
     assert not (runs / "dkuc" / "models").exists() and (runs / "dkuc" / "state.json").is_file()
     assert (runs / "tracking" / "replay.pt").read_bytes() == b"cache"

@@ -60,7 +60,7 @@ from torch import nn
 
 from tkoop.atomic import write_json_atomic
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
-from tkoop.errors import TkoopConfigError
+from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.rl.checkpoint import fault_point, load_checkpoint, save_checkpoint
 
 
@@ -221,6 +221,8 @@ class IncrementalLearner:
         increments = self._increments()
         if increments is not None:
             increments.truncate(self.records[-1].increment_steps if self.records else 0)
+        elif self.records and self.records[-1].increment_steps:
+            increments = self._rebuild_increments()
         while not self.converged and (iterations is None or len(self.records) < iterations):
             j = len(self.records)
             start = time.perf_counter()
@@ -310,6 +312,25 @@ class IncrementalLearner:
                 capacity=max(1, self.cfg.max_iterations) * data.numel())
         increments.extend(data.select(*[k for k in increments.rows.keys()
                                         if k not in ("traj_id", "step")]), valid)
+        return increments
+
+    def _rebuild_increments(self) -> TrajectoryDataset:
+        """D_incre(1..j) of the finished iterations again, when ``increments/`` is gone (a
+        run carried to another sitting without it: ``scripts/carry_queue.sh``): D_incre(i)
+        is T(i-1)'s tracking of the increment references, read from ``tracking/T{i-1}.pt``
+        or, where that is gone too, tracked again from ``models/T{i-1}.pt`` (seeded: the
+        same data on one machine, equal to rounding on another). Refused when the rows
+        rebuilt differ in number from the records'."""
+        increments = None
+        for j in range(1, len(self.records)):
+            increments = self._append_increment(j, increments)
+            want = self.records[j].increment_steps
+            if len(increments) != want:
+                raise TkoopDataError(
+                    f"{self.dir}: rebuilding increments/ gave {len(increments)} rows for "
+                    f"T({j}), its record says {want}: the models or tracking files are not "
+                    f"the ones this chain's state.json was written with; restore the "
+                    f"chain's increments/ folder, or delete the chain to retrain it")
         return increments
 
     def _increments(self) -> TrajectoryDataset | None:
