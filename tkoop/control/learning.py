@@ -296,7 +296,7 @@ def fit_through_mpc(loss: MPCImitationLoss, demos: Demonstrations, cfg: Imitatio
         if step % 10 == 0 or step == cfg.steps - 1:
             row = {"step": step, "loss_imitation": float(out["loss_imitation"].detach()),
                    "action_error": float(out["action_error"]),
-                   "loss_kstep": None if kstep is None else float(kstep)}
+                   "loss_kstep": None if kstep is None else float(kstep.detach())}
             history.append(row)
             bar.set_postfix(imitation=f"{row['loss_imitation']:.4g}")
     for p in [*cost.parameters(), *model.parameters()]:
