@@ -19,8 +19,10 @@
 # D_incre (`increments/`, 200 MB on Flat-Go2 after T(1): the resumed chain rebuilds it from
 # its saved models, tracking the increment references again, `IncrementalLearner.run`), and
 # the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, scripts/queue_rows.py).
-# The rows' `runs/tracking/` is kept: about 25 kB a row, and a protocol tracked there (its
-# `.partial.pt`) can be half an hour of a shooting MPC (NNDM on ANYmal-D: 10 s a step).
+# The rows' `runs/tracking/` is kept for the rows still to run: a protocol tracked there (its
+# `.partial.pt`) can be half an hour of a shooting MPC (NNDM on ANYmal-D: 10 s a step); the
+# caches of rows already in `metrics.json` are left out (a later call reads those rows from
+# `metrics.json`; a reference row's cache holds its trajectories, 31 MB each on Flat-H1).
 # Left out as well: the models of every chain that no unfinished item writing to the out_dir
 # (in this queue or any committed one) reads, i.e. of rows already in `metrics.json` (a
 # baseline's model is 3-7 MB; their records stay); the ablations read Algorithm 1's T(0).
@@ -59,7 +61,16 @@ needed = {ROWS[r].chain for r in sys.argv[2].split(",") if r} - {None}
 if any(CHAINS[c].method == "incremental" for c in needed):  # the ablations' shared T(0)
     needed.add("incremental")
 for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
-    if chain.name == "tracking":  # the rows' tracking caches: small, kept (see above)
+    if chain.name == "tracking":  # the rows' caches: kept for the rows still to run
+        for cache in sorted(chain.glob("*.pt")):
+            key = cache.name.removesuffix(".pt")
+            if key.endswith(".partial"):  # a row stopped midway: kept
+                continue
+            # "<row>" (a reference row) or "[<tuning>-]<chain>-T<j>" (tracking.py's keys)
+            row_chain = key.rsplit("-T", 1)[0].split("-")[-1] if "-T" in key else None
+            if (key in ROWS and ROWS[key].chain is None and key not in sys.argv[2].split(",")
+                    or row_chain in CHAINS and row_chain not in needed):
+                print(f"--exclude=runs/tracking/{cache.name}")  # its row is done
         continue
     if ".before-" in chain.name:  # stale runs set aside by a rerun (queue_rows.py)
         print(f"--exclude=runs/{chain.name}")

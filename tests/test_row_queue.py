@@ -139,13 +139,17 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     done_model.parent.mkdir(parents=True)  # no item reads the model, so it stays behind
     done_model.write_bytes(b"weights")
     (out / "runs" / "dkuc" / "state.json").write_text(json.dumps({"records": []}))
-    (out / "runs" / "tracking").mkdir()  # the rows' caches: kept, a protocol at a time
-    (out / "runs" / "tracking" / "replay.pt").write_bytes(b"cache")
+    # the rows' caches: kept for the rows still to run (ppo, the incremental chain's) and
+    # for a protocol tracked before a stop; left out for the rows in metrics.json
+    (out / "runs" / "tracking").mkdir()
+    for cache in ("replay.pt", "ppo.pt", "dkuc-T0.pt", "incremental-T0.pt"):
+        (out / "runs" / "tracking" / cache).write_bytes(b"cache")
     (out / "runs" / "tracking" / "nndm-T0.partial.pt").write_bytes(b"plain done")
-    (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}}}))
+    (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}, "replay": {}}}))
     queue = tmp_path / "queue.txt"
     tag = tmp_path.name  # as <config>: unique item names (their locks live in runs/queue)
-    queue.write_text(f"0 {out} dkuc {tag}\n0 {out} incremental {tag}\n")
+    queue.write_text(f"0 {out} dkuc {tag}\n0 {out} incremental {tag}\n"
+                     f"0 {out} replay,ppo {tag}\n")
 
     def script(name: str) -> subprocess.CompletedProcess:
         return subprocess.run(["bash", str(ROOT / "scripts" / name), str(queue)], cwd=ROOT,
@@ -180,8 +184,9 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
         resumed = script("row_queue.sh")
         call = log.read_text()
     finally:
-        for suffix in (".lock", ".log"):
-            (lock_dir / f"{name}{suffix}").unlink(missing_ok=True)
+        for item in (name, f"{tag}-0-replay+ppo"):
+            for suffix in (".lock", ".log"):
+                (lock_dir / f"{item}{suffix}").unlink(missing_ok=True)
         (lock_dir / f"{packed.name}.lock").unlink(missing_ok=True)  # the restore's
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert f"restored {out}/runs from" in resumed.stdout
@@ -193,12 +198,14 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
     assert not (runs / "no_dim_increment" / "increments").exists()
     assert (runs / "incremental" / "state.json").is_file()
     assert not (runs / "dkuc" / "models").exists() and (runs / "dkuc" / "state.json").is_file()
-    assert (runs / "tracking" / "replay.pt").read_bytes() == b"cache"
+    assert sorted(p.name for p in (runs / "tracking").iterdir()) == [
+        "incremental-T0.pt", "nndm-T0.partial.pt", "ppo.pt"]
     assert (runs / "tracking" / "nndm-T0.partial.pt").read_bytes() == b"plain done"
     assert f"out_dir={out}" in call and "rows=[incremental]" in call
     assert packed.is_file()  # the item still misses its row (a dry run adds none)
 
-    (out / "metrics.json").write_text(json.dumps({"rows": {"dkuc": {}, "incremental": {}}}))
+    (out / "metrics.json").write_text(json.dumps({"rows": {
+        row: {} for row in ("dkuc", "incremental", "replay", "ppo")}}))
     done = script("row_queue.sh")
     assert done.returncode == 0, done.stderr[-2000:]
     assert not packed.exists() and "removed" in done.stdout
