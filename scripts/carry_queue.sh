@@ -57,7 +57,8 @@ slim_excludes() {  # "$1" out_dir, "$2" its needed rows: tar --exclude options f
 import json, pathlib, sys
 sys.path.insert(0, "recipes/reproduce")
 from reproduce_rows import CHAINS, ROWS
-needed = {ROWS[r].chain for r in sys.argv[2].split(",") if r} - {None}
+rows = {r for r in sys.argv[2].split(",") if r}
+needed = {ROWS[r].chain for r in rows} - {None}
 if any(CHAINS[c].method == "incremental" for c in needed):  # the ablations' shared T(0)
     needed.add("incremental")
 for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if p.is_dir()):
@@ -68,7 +69,7 @@ for chain in sorted(p for p in (pathlib.Path(sys.argv[1]) / "runs").iterdir() if
                 continue
             # "<row>" (a reference row) or "[<tuning>-]<chain>-T<j>" (tracking.py's keys)
             row_chain = key.rsplit("-T", 1)[0].split("-")[-1] if "-T" in key else None
-            if (key in ROWS and ROWS[key].chain is None and key not in sys.argv[2].split(",")
+            if (key in ROWS and ROWS[key].chain is None and key not in rows
                     or row_chain in CHAINS and row_chain not in needed):
                 print(f"--exclude=runs/tracking/{cache.name}")  # its row is done
         continue
