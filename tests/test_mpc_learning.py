@@ -46,6 +46,12 @@ def _td(batch: dict):
     return TensorDict(batch, batch_size=[batch["state"].shape[0]])
 
 
+def _value(loss, td) -> float:
+    """The imitation loss as a float, without building a graph (finite differences)."""
+    with torch.no_grad():
+        return float(loss(td)["loss_imitation"])
+
+
 def test_cost_gradients_match_central_differences() -> None:
     model = _model()
     cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=0.02, fix_scale=False)
@@ -64,9 +70,9 @@ def test_cost_gradients_match_central_differences() -> None:
         for i in range(flat.numel()):
             old = float(flat[i])
             flat[i] = old + eps
-            up = float(loss(td)["loss_imitation"])
+            up = _value(loss, td)
             flat[i] = old - eps
-            down = float(loss(td)["loss_imitation"])
+            down = _value(loss, td)
             flat[i] = old
             assert (up - down) / (2 * eps) == pytest.approx(float(g.view(-1)[i]), rel=1e-5,
                                                             abs=1e-9)
@@ -81,9 +87,9 @@ def test_model_gradients_match_central_differences() -> None:
                           (model.lift_net.initial.weight, (2, 0))):
         old = float(weight.data[index])
         weight.data[index] = old + 1e-6
-        up = float(loss(td)["loss_imitation"])
+        up = _value(loss, td)
         weight.data[index] = old - 1e-6
-        down = float(loss(td)["loss_imitation"])
+        down = _value(loss, td)
         weight.data[index] = old
         assert (up - down) / 2e-6 == pytest.approx(float(weight.grad[index]), rel=1e-4,
                                                    abs=1e-9)
@@ -127,13 +133,13 @@ def test_fitting_recovers_the_cost_that_made_the_demonstrations() -> None:
     cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=1e-3, S=1e-4)
     loss = _loss(model, cost)
     optim = torch.optim.Adam(cost.parameters(), lr=0.1)
-    first = float(loss(_td(batch))["loss_imitation"])
+    first = _value(loss, _td(batch))
     for _ in range(150):
         optim.zero_grad()
         value = loss(_td(batch))["loss_imitation"]
         value.backward()
         optim.step()
-    assert float(value) < 1e-3 * first
+    assert float(value.detach()) < 1e-3 * first
     got, want = cost.weights(), true.weights()
     torch.testing.assert_close(got["Q"], want["Q"], rtol=0.1, atol=0.0)
     torch.testing.assert_close(got["R"], want["R"], rtol=0.1, atol=0.0)
@@ -228,7 +234,7 @@ def test_jacobi_scaled_qp_gives_the_same_loss_and_cost_gradients(monkeypatch) ->
                                 u_min=-torch.ones(M), u_max=torch.ones(M), qp_scaling=scaling)
         value = loss(td)["loss_imitation"]
         value.backward()
-        results.append((float(value), cost.log_q.grad.clone(), cost.log_r.grad.clone()))
+        results.append((float(value.detach()), cost.log_q.grad.clone(), cost.log_r.grad.clone()))
     assert scaled == [False, True]
     (v0, q0, r0), (v1, q1, r1) = results
     assert v1 == pytest.approx(v0, rel=1e-7)
