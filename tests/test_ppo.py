@@ -64,7 +64,7 @@ def test_tiny_run_improves_the_return(tmp_path: pathlib.Path) -> None:
     twin = make_env(blob["config"]["env"], num_envs=4, resample_interval_s=None)
     twin.set_seed(12345)
     td, alive, error, steps = twin.reset(), torch.ones(4, dtype=torch.bool), 0.0, 0
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
+    with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
         for _ in range(20):
             td = twin.step(actor(td))["next"]
             alive &= ~td["terminated"].squeeze(-1)
