@@ -264,12 +264,12 @@ def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
 
 
 def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
-    run = _run(tmp_path, data_dir, "rows=[incremental,incremental_learned_cost,"
-               "incremental_control_aware,incremental_learned_cost_dagger]",
-               "reference_rows=[]", "protocols=[0.0]",
-               "mpc_learning.steps=12", "mpc_learning.batch_size=4096",
-               "mpc_learning.lr_model=1e-3", "mpc_learning.demo_stride=8",
-               "mpc_learning.dagger_rounds=1")
+    overrides = ("rows=[incremental,incremental_learned_cost,incremental_control_aware,"
+                 "incremental_learned_cost_dagger]", "reference_rows=[]", "protocols=[0.0]",
+                 "mpc_learning.steps=12", "mpc_learning.batch_size=4096",
+                 "mpc_learning.lr_model=1e-3", "mpc_learning.demo_stride=8",
+                 "mpc_learning.dagger_rounds=1")
+    run = _run(tmp_path, data_dir, *overrides)
     assert run.returncode == 0, run.stderr[-3000:]
     rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
     assert rows["incremental_learned_cost"]["label"] == "Ours + learned cost"
@@ -284,6 +284,8 @@ def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
         # the whole demonstration set in every step: the imitation loss must fall
         assert history[-1]["loss_imitation"] < history[0]["loss_imitation"]
         assert (history[-1]["loss_kstep"] is None) == (tuning == "learned_cost")
+        # a learned cost leaves T(j) as it is: its record keeps the weights, not the model
+        assert (payload["model"] is None) == (tuning == "learned_cost")
     learned = load_checkpoint(tmp_path / "runs" / "mpc_learning" /
                               f"learned_cost-incremental-T{j}.pt")["control"]
     assert len(learned["Q"]) == 35 and learned["S"] > 0  # a diagonal over n', smoothing on
@@ -303,6 +305,15 @@ def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
     # the learned cost was tracked with: its plain row differs from Ours' (other weights)
     assert rows["incremental_learned_cost"]["tracking"]["0.0"] != rows["incremental"][
         "tracking"]["0.0"]
+    # resumed from the records alone (tracking caches gone): the model-less learned-cost
+    # record tracks T(j) with its weights again, the same figures as the first call's
+    for cache in (tmp_path / "runs" / "tracking").glob("*-incremental-T*.pt"):
+        cache.unlink()
+    rerun = _run(tmp_path, data_dir, *overrides)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    again = json.loads((tmp_path / "metrics.json").read_text())["rows"]
+    for name in ("incremental_learned_cost", "incremental_control_aware"):
+        assert again[name]["tracking"]["0.0"] == rows[name]["tracking"]["0.0"]
 
 
 def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> None:

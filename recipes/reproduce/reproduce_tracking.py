@@ -30,9 +30,12 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
     """The model and MPC weights of a ``tuning`` row (cached in ``runs/mpc_learning/``):
     T(j) of its chain with the cost learned (``learned_cost``) or the model fine-tuned with
     Eq. 6 alongside (``control_aware``) through the MPC, on the increment references; and
-    its evaluation (E_pre(k), held-out references plain) with those weights."""
+    its evaluation (E_pre(k), held-out references plain) with those weights. A learned-cost
+    record stores no model (``"model": None``: the row tracks T(j) itself), so it holds the
+    cost weights and history only."""
     row = ROWS[name]
     path = runs / "mpc_learning" / f"{row.tuning_key}-{row.chain}-T{j}.pt"
+    learns_model = row.tuning in ("control_aware", "cost_and_model")
     settings = OmegaConf.to_container(cfg.mpc_learning, resolve=True)
     dagger = row.demos == "visited"
     if not dagger:  # DAgger's own settings do not touch the other rows' caches
@@ -42,12 +45,13 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
         if payload["settings"] != settings:
             raise TkoopConfigError(f"{path} was learned with other mpc_learning settings "
                                    f"({payload['settings']}); delete it to learn again")
-        return {**payload, "model": load_model(payload["model"]),
-                "control": ControlConfig(**payload["control"])}
+        model = learners[row.chain].model(j) if payload["model"] is None \
+            else load_model(payload["model"])  # records before 2026-12-22 always hold one
+        return {**payload, "model": model, "control": ControlConfig(**payload["control"])}
     start = time.perf_counter()
     ml = cfg.mpc_learning
     icfg = ImitationConfig(learn_cost=row.tuning in ("learned_cost", "cost_and_model"),
-                           learn_model=row.tuning in ("control_aware", "cost_and_model"),
+                           learn_model=learns_model,
                            learn_encoder=bool(ml.learn_encoder),
                            kstep_weight=float(ml.kstep_weight), steps=int(ml.steps),
                            batch_size=int(ml.batch_size), lr_cost=float(ml.lr_cost),
@@ -62,7 +66,8 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
         expert=expert, dagger_rounds=int(ml.dagger_rounds) if dagger else 0)
     learn_seconds = time.perf_counter() - start
     evaluation = runner.with_control(control).evaluate(model)
-    payload = {"settings": settings, "model": model_payload(method, model),
+    payload = {"settings": settings,
+               "model": model_payload(method, model) if learns_model else None,
                "control": asdict(control),
                "history": history, "evaluation": evaluation, "learn_seconds": learn_seconds}
     save_checkpoint(path, payload)
