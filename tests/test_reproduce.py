@@ -265,7 +265,7 @@ def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
 
 def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
     overrides = ("rows=[incremental,incremental_learned_cost,incremental_control_aware,"
-                 "incremental_learned_cost_dagger]", "reference_rows=[]", "protocols=[0.0]",
+                 "incremental_learned_cost_dagger]", "reference_rows=[]", "protocols=[0.0,1.0]",
                  "mpc_learning.steps=12", "mpc_learning.batch_size=4096",
                  "mpc_learning.lr_model=1e-3", "mpc_learning.demo_stride=8",
                  "mpc_learning.dagger_rounds=1")
@@ -306,14 +306,15 @@ def test_rows_learned_through_the_mpc(tmp_path, data_dir) -> None:
     assert rows["incremental_learned_cost"]["tracking"]["0.0"] != rows["incremental"][
         "tracking"]["0.0"]
     # resumed from the records alone (tracking caches gone): the model-less learned-cost
-    # record tracks T(j) with its weights again, the same figures as the first call's
+    # record tracks T(j) with its weights again, the same figures as the first call's (the
+    # push protocol is tracked anew with the loaded model; plain comes from the record)
     for cache in (tmp_path / "runs" / "tracking").glob("*-incremental-T*.pt"):
         cache.unlink()
     rerun = _run(tmp_path, data_dir, *overrides)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
     again = json.loads((tmp_path / "metrics.json").read_text())["rows"]
     for name in ("incremental_learned_cost", "incremental_control_aware"):
-        assert again[name]["tracking"]["0.0"] == rows[name]["tracking"]["0.0"]
+        assert again[name]["tracking"] == rows[name]["tracking"]
 
 
 def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> None:

@@ -31,8 +31,8 @@ def learned_through_mpc(cfg: DictConfig, suite, learners: dict, name: str, j: in
     T(j) of its chain with the cost learned (``learned_cost``) or the model fine-tuned with
     Eq. 6 alongside (``control_aware``) through the MPC, on the increment references; and
     its evaluation (E_pre(k), held-out references plain) with those weights. A learned-cost
-    record stores no model (``"model": None``: the row tracks T(j) itself), so it holds the
-    cost weights and history only."""
+    record stores no model (``"model": None``: the row tracks T(j) itself); its settings,
+    weights, history and evaluation are kept as for the other modes."""
     row = ROWS[name]
     path = runs / "mpc_learning" / f"{row.tuning_key}-{row.chain}-T{j}.pt"
     learns_model = row.tuning in ("control_aware", "cost_and_model")
