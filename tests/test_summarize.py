@@ -172,3 +172,45 @@ def test_the_falls_table_follows_table_1(tmp_path) -> None:
     assert "| row | flat-g1 fell / T_sur_or_fall |" in table and "flat-a1" not in table
     assert "| Ours | 38% / 62.0 ± 2.8 |" in table  # (50 + 25) / 2 %, sd of 60, 64
     assert "| replay (reference actions) | 100% / 61.7 ± 0.0 |" in table
+
+
+def _learning_run(seed: int, rows: dict[str, tuple[float, float, float]]) -> dict:
+    """rows: name -> (T_sur, interval half-width, E_JrAE), plain protocol only."""
+    return {"seed": seed, "rows": {
+        name: {"label": name, "E_pre": {"1": 0.17, "15": 0.24}, "tracking": {"0.0": {
+            "T_sur": t, "T_sur_ci": [t - w, t + w], "E_JrPE": 0.02, "E_JrAE": a}}}
+        for name, (t, w, a) in rows.items()}}
+
+
+def test_the_mpc_learning_rule_needs_intervals_apart_and_a_lower_action_error(tmp_path) -> None:
+    """A row gains only when its T_sur interval lies above Ours' and its E_JrAE is lower; the
+    target needs a gain in every seed. Seed 0: 'cost' gains (170 - 3 > 160 + 2, 20 < 30),
+    'model' is apart but acts worse (35 > 30); seed 1: 'cost' overlaps (166 - 4 < 160 + 3)."""
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes"
+                           / "mpc_learning"))
+    from judge import main as judge_main
+
+    for seed, ours_w, cost in [(0, 2.0, (170.0, 3.0, 20.0)), (1, 3.0, (166.0, 4.0, 20.0))]:
+        folder = tmp_path / f"seed{seed}" / "mpc_learning"
+        folder.mkdir(parents=True)
+        run = _learning_run(seed, {"incremental": (160.0, ours_w, 30.0), "cost": cost,
+                                   "model": (180.0, 1.0, 35.0)})
+        (folder / "metrics.json").write_text(json.dumps(run))
+    text = judge_main([str(tmp_path)]).read_text()
+    assert "| 0 | cost | 0.0 | 170.0 [167.0, 173.0] | 160.0 [158.0, 162.0] | +10.0 | " \
+        "20.0 / 30.0 | **yes** |" in text
+    assert "| 0 | model | 0.0 | 180.0 [179.0, 181.0] | 160.0 [158.0, 162.0] | +20.0 | " \
+        "35.0 / 30.0 | no |" in text
+    assert "| 1 | cost | 0.0 | 166.0 [162.0, 170.0] | 160.0 [157.0, 163.0] | +6.0 | " in text
+    # mean of +10 and +6 is +8.0, sd sqrt(8) = 2.8; one gain in two seeds: not met
+    assert "| cost | 0.0 | 2 | +8.0 +- 2.8 | +10.0, +6.0 | -10.0 | 1 of 2 | not met |" in text
+    assert "| model | 0.0 | 2 | +20.0 +- 0.0 | +20.0, +20.0 | +5.0 | 0 of 2 | not met |" in text
+    assert (tmp_path / "mpc_learning.csv").read_text().count("\n") == 5  # header + 4
+    (tmp_path / "seed1" / "mpc_learning" / "metrics.json").unlink()
+    assert "| cost | 0.0 | 1 | +10.0 | +10.0 | -10.0 | 1 of 1 | **met** |" \
+        in judge_main([str(tmp_path)]).read_text()
+    run = json.loads((tmp_path / "seed0" / "mpc_learning" / "metrics.json").read_text())
+    del run["rows"]["incremental"]
+    (tmp_path / "seed0" / "mpc_learning" / "metrics.json").write_text(json.dumps(run))
+    with pytest.raises(SystemExit, match="no 'incremental' row"):
+        judge_main([str(tmp_path)])
