@@ -3,6 +3,10 @@ float64 central differences and against cvxpylayers, and recovery of a known cos
 
 from __future__ import annotations
 
+import json
+import pathlib
+import sys
+
 import pytest
 import torch
 
@@ -243,3 +247,59 @@ def test_jacobi_scaled_qp_gives_the_same_loss_and_cost_gradients(monkeypatch) ->
     with pytest.raises(TkoopConfigError, match="qp_scaling"):
         MPCImitationLoss(model, cost, H, action_scale=torch.full((M,), 0.3),
                          u_min=-torch.ones(M), u_max=torch.ones(M), qp_scaling="ruiz")
+
+
+def _learning_run(rows: dict[str, dict[str, tuple[float, float]]],
+                  action_error: dict[str, float]) -> dict:
+    """rows: name -> {protocol: (T_sur, interval half-width)}; action_error: plain E_JrAE."""
+    return {"rows": {name: {"label": name, "E_pre": {"1": 0.17, "15": 0.24}, "tracking": {
+        push: {"T_sur": t, "T_sur_ci": [t - w, t + w], "E_JrPE": 0.02,
+               "E_JrAE": action_error[name] + (5.0 if push != "0.0" else 0.0)}
+        for push, (t, w) in protocols.items()}} for name, protocols in rows.items()}}
+
+
+def test_the_judge_needs_intervals_apart_a_lower_action_error_and_every_seed(tmp_path) -> None:
+    """recipes/mpc_learning/judge.py, the issue's rule on hand-made runs. 'cost' gains under
+    the 2 m/s push in seeds 0 and 1 (intervals apart, plain E_JrAE 20 < 30) and not plainly
+    (its plain interval touches Ours': 163 - 1 = 160 + 2 is not above); 'model' is apart
+    but acts worse (35 > 30; its push E_JrAE, 25, is not the one judged)."""
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes"
+                           / "mpc_learning"))
+    from judge import main as judge_main
+
+    def write(seed: int, cost_push: float) -> None:
+        folder = tmp_path / f"seed{seed}" / "mpc_learning"
+        folder.mkdir(parents=True, exist_ok=True)
+        run = _learning_run({"incremental": {"0.0": (160.0, 2.0), "2.0": (100.0, 3.0)},
+                             "cost": {"0.0": (163.0, 1.0), "2.0": (cost_push, 2.0)},
+                             "model": {"0.0": (180.0, 1.0), "2.0": (120.0, 1.0)}},
+                            {"incremental": 30.0, "cost": 20.0, "model": 35.0})
+        run["rows"]["model"]["tracking"]["2.0"]["E_JrAE"] = 25.0
+        (folder / "metrics.json").write_text(json.dumps(run))
+
+    write(0, 110.0)
+    write(1, 106.0)
+    text = judge_main([str(tmp_path)]).read_text()
+    assert "| 0 | cost | 0.0 | 163.0 [162.0, 164.0] | 160.0 [158.0, 162.0] | +3.0 | " \
+        "20.0 / 30.0 | no |" in text
+    assert "| 0 | cost | 2.0 | 110.0 [108.0, 112.0] | 100.0 [97.0, 103.0] | +10.0 |  | " \
+        "**yes** |" in text
+    assert "| 0 | model | 0.0 | 180.0 [179.0, 181.0] | 160.0 [158.0, 162.0] | +20.0 | " \
+        "35.0 / 30.0 | no |" in text
+    # +10 and +6: mean +8.0, sd sqrt(8) = 2.8; gains in both seeds, but 2 of 3 seeds
+    assert "| cost | 2.0 | 2 | +8.0 +- 2.8 | +10.0, +6.0 | -10.0 | 2 of 2 | " \
+        "provisional (2 of 3 seeds) |" in text
+    assert "| model | 2.0 | 2 | +20.0 +- 0.0 | +20.0, +20.0 | +5.0 | 0 of 2 | not met |" in text
+    assert "| cost | 2.0 | 2 | +8.0 +- 2.8 | +10.0, +6.0 | -10.0 | 2 of 2 | **met** |" \
+        in judge_main([str(tmp_path), "--min-seeds", "2"]).read_text()
+    write(2, 104.0)  # 104 - 2 = 102 < 103: overlaps in the third seed
+    text = judge_main([str(tmp_path)]).read_text()
+    assert "| cost | 2.0 | 3 | +6.7 +- 3.1 | +10.0, +6.0, +4.0 | -10.0 | 2 of 3 | not met |" \
+        in text
+    assert (tmp_path / "mpc_learning.csv").read_text().count("\n") == 13  # header + 3 x 4
+    assert "E_JrAE_plain" in (tmp_path / "mpc_learning.csv").read_text().splitlines()[0]
+    run = json.loads((tmp_path / "seed0" / "mpc_learning" / "metrics.json").read_text())
+    del run["rows"]["incremental"]
+    (tmp_path / "seed0" / "mpc_learning" / "metrics.json").write_text(json.dumps(run))
+    with pytest.raises(SystemExit, match="no 'incremental' row"):
+        judge_main([str(tmp_path)])

@@ -9,10 +9,11 @@ row, seed and protocol, sets its T_sur and 95 % interval over references beside 
     T_sur_ci_low(row) > T_sur_ci_high(Ours)   and   E_JrAE(row) < E_JrAE(Ours)  (plain),
 
 the two intervals apart (the change exceeds both half-widths together) with a lower action
-error. A row meets the target when it gains under one protocol in every seed present.
-Writes ``mpc_learning.md`` and ``mpc_learning.csv`` into the folder (``--out`` elsewhere):
-a seed-by-seed table and the change over seeds (mean +- sd; the spread over seeds is the
-larger noise, ``docs/diagnosis/flat-go2.md``).
+error (E_JrAE of the plain protocol for every protocol). A row meets the target when it
+gains under one protocol in every seed, with at least ``--min-seeds`` seeds (3, the issue's
+count; fewer give a provisional verdict). Writes ``mpc_learning.md`` and ``mpc_learning.csv``
+into the folder (``--out`` elsewhere): a seed-by-seed table and the change over seeds (mean
++- sd; the spread over seeds is the larger noise, ``docs/diagnosis/flat-go2.md``).
 """
 
 from __future__ import annotations
@@ -64,14 +65,17 @@ def judge(runs: dict[int, dict]) -> list[dict]:
                     "protocol": push, "T_sur": row[key], "T_sur_ci_low": lo,
                     "T_sur_ci_high": hi, "ours_T_sur": ours[key],
                     "ours_T_sur_ci_low": ours_ci[0], "ours_T_sur_ci_high": ours_ci[1],
-                    "change": row[key] - ours[key], "E_JrAE": row["E_JrAE"],
-                    "ours_E_JrAE": ours["E_JrAE"], "E_pre(15)": row["E_pre(15)"],
+                    "change": row[key] - ours[key], "E_JrAE_plain": row["E_JrAE"],
+                    "ours_E_JrAE_plain": ours["E_JrAE"], "E_pre(15)": row["E_pre(15)"],
                     "ours_E_pre(15)": ours["E_pre(15)"],
                     "gains": bool(apart and lower_action_error)})
     return records
 
 
-def report(records: list[dict], seeds: list[int]) -> str:
+def report(records: list[dict], seeds: list[int], min_seeds: int = 3) -> str:
+    """Markdown: the records seed by seed, then per row and protocol the change over seeds,
+    the seeds where the row gains, and the verdict (met, not met, or provisional below
+    ``min_seeds`` seeds)."""
     ci = lambda a, b: f" [{a:.1f}, {b:.1f}]" if a is not None else ""
     lines = ["# Learning through the MPC against Ours, seed by seed", "",
              (f"Seeds: {seeds}. T_sur [95 % interval over the held-out references]; a row "
@@ -80,8 +84,8 @@ def report(records: list[dict], seeds: list[int]) -> str:
              "| seed | row | protocol | T_sur | Ours | change | E_JrAE (row / Ours) | gains |",
              "|---|---|---|---|---|---|---|---|"]
     for r in records:
-        action = (f"{r['E_JrAE']:.1f} / {r['ours_E_JrAE']:.1f}" if r["protocol"] == "0.0"
-                  else "")
+        action = (f"{r['E_JrAE_plain']:.1f} / {r['ours_E_JrAE_plain']:.1f}"
+                  if r["protocol"] == "0.0" else "")
         lines.append(
             f"| {r['seed']} | {r['label']} | {r['protocol']} | {r['T_sur']:.1f}"
             f"{ci(r['T_sur_ci_low'], r['T_sur_ci_high'])} | {r['ours_T_sur']:.1f}"
@@ -92,17 +96,21 @@ def report(records: list[dict], seeds: list[int]) -> str:
               "mean | gains in | target |", "|---|---|---|---|---|---|---|---|"]
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in records:
-        groups.setdefault((r["label"], r["protocol"]), []).append(r)
-    for (label, push), group in groups.items():
+        groups.setdefault((r["row"], r["protocol"]), []).append(r)
+    for (_, push), group in groups.items():
         changes = [r["change"] for r in group]
         sd = f" +- {statistics.stdev(changes):.1f}" if len(changes) > 1 else ""
-        action = statistics.mean(r["E_JrAE"] - r["ours_E_JrAE"] for r in group)
+        action = statistics.mean(r["E_JrAE_plain"] - r["ours_E_JrAE_plain"] for r in group)
         gains = sum(r["gains"] for r in group)
-        met = gains == len(seeds) == len(group)
-        lines.append(f"| {label} | {push} | {len(group)} | {statistics.mean(changes):+.1f}"
-                     f"{sd} | " + ", ".join(f"{c:+.1f}" for c in changes)
-                     + f" | {action:+.1f} | {gains} of {len(group)} | "
-                     f"{'**met**' if met else 'not met'} |")
+        if gains < len(seeds):  # a seed without a gain, or without the row
+            verdict = "not met"
+        else:
+            verdict = ("**met**" if len(seeds) >= min_seeds
+                       else f"provisional ({len(seeds)} of {min_seeds} seeds)")
+        lines.append(f"| {group[0]['label']} | {push} | {len(group)} | "
+                     f"{statistics.mean(changes):+.1f}{sd} | "
+                     + ", ".join(f"{c:+.1f}" for c in changes)
+                     + f" | {action:+.1f} | {gains} of {len(group)} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -111,13 +119,18 @@ def main(argv: list[str] | None = None) -> pathlib.Path:
     parser.add_argument("folder", type=pathlib.Path, help="a suite's scale folder, e.g. "
                         "results/flat-go2/cpu")
     parser.add_argument("--out", type=pathlib.Path, default=None)
+    parser.add_argument("--min-seeds", type=int, default=3,
+                        help="seeds a met target needs (the issue asks for three)")
     args = parser.parse_args(argv)
     runs = runs_of(args.folder)
     if not runs:
         raise SystemExit(f"no seed*/mpc_learning/metrics.json under {args.folder}: run "
                          "recipes/mpc_learning/learn.py first")
     records = judge(runs)
-    text = report(records, sorted(runs))
+    if not records:
+        raise SystemExit(f"no learned row beside '{OURS}' under {args.folder}: run learn.py "
+                         "with rows=[incremental,incremental_learned_cost,...]")
+    text = report(records, sorted(runs), args.min_seeds)
     out = args.out or args.folder
     out.mkdir(parents=True, exist_ok=True)
     (out / "mpc_learning.md").write_text(text)
