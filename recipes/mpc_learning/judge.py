@@ -19,14 +19,13 @@ into the folder (``--out`` elsewhere): a seed-by-seed table and the change over 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import pathlib
 import statistics
 import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
-from compare import row_values  # noqa: E402
+from compare import row_values, write_report  # noqa: E402
 
 OURS = "incremental"
 
@@ -131,15 +130,8 @@ def main(argv: list[str] | None = None) -> pathlib.Path:
         raise SystemExit(f"no learned row beside '{OURS}' under {args.folder}: run learn.py "
                          "with rows=[incremental,incremental_learned_cost,...]")
     text = report(records, sorted(runs), args.min_seeds)
-    out = args.out or args.folder
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "mpc_learning.md").write_text(text)
-    with open(out / "mpc_learning.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, list(records[0]))
-        writer.writeheader()
-        writer.writerows(records)
-    print(text)
-    return out / "mpc_learning.md"
+    return write_report((args.out or args.folder) / "mpc_learning", text, records,
+                        list(records[0]))
 
 
 if __name__ == "__main__":

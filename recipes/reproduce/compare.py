@@ -104,16 +104,23 @@ def main(argv: list[str] | None = None) -> pathlib.Path:
     args = parser.parse_args(argv)
     out = args.out or args.second
     text, records = compare(args.first, args.second)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "comparison.md").write_text(text)
     keys = sorted({k for r in records for k in r}, key=lambda k: (k not in
                                                               ("seed", "row", "protocol"), k))
-    with open(out / "comparison.csv", "w", newline="") as f:
+    return write_report(out / "comparison", text, records, keys)
+
+
+def write_report(stem: pathlib.Path, text: str, records: list[dict],
+                 keys: list[str]) -> pathlib.Path:
+    """``<stem>.md`` (the markdown, also printed) and ``<stem>.csv`` (the records, ``keys``
+    as columns); returns the markdown's path."""
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    stem.with_suffix(".md").write_text(text)
+    with open(stem.with_suffix(".csv"), "w", newline="") as f:
         writer = csv.DictWriter(f, keys)
         writer.writeheader()
         writer.writerows(records)
     print(text)
-    return out / "comparison.md"
+    return stem.with_suffix(".md")
 
 
 if __name__ == "__main__":
