@@ -303,3 +303,8 @@ def test_the_judge_needs_intervals_apart_a_lower_action_error_and_every_seed(tmp
     (tmp_path / "seed0" / "mpc_learning" / "metrics.json").write_text(json.dumps(run))
     with pytest.raises(SystemExit, match="no 'incremental' row"):
         judge_main([str(tmp_path)])
+    for seed in (0, 1, 2):  # Ours alone: nothing to judge
+        (tmp_path / f"seed{seed}" / "mpc_learning" / "metrics.json").write_text(json.dumps(
+            _learning_run({"incremental": {"0.0": (160.0, 2.0)}}, {"incremental": 30.0})))
+    with pytest.raises(SystemExit, match="no learned row beside 'incremental'"):
+        judge_main([str(tmp_path)])
