@@ -83,12 +83,21 @@ class IncrementalConfig:
     dimension_increment: bool = True  # False: ablation "w/o Dim.I." (Section 4.5)
     min_improvement: float = 0.0  # TrackConverge: T_sur(j) must exceed T_sur(j-1) by more
     patience: int = 1  # TrackConverge after this many iterations without improvement (paper: 1)
+    # the increment references' survival TrackConverge reads: T_sur (the paper's joint
+    # criterion) or T_sur_or_fall (a fall ends a robot's run too; not the paper's)
+    select_on: str = "T_sur"
 
     def validate(self) -> None:
         if self.latent_dim < 1 or self.latent_increment < 0 or self.max_iterations < 0 \
                 or self.patience < 1:
             raise TkoopConfigError("latent_dim >= 1, latent_increment >= 0 and "
                                    "max_iterations >= 0 and patience >= 1 are required")
+        if self.select_on not in SELECTION_SCORES:
+            raise TkoopConfigError(f"select_on must be one of {SELECTION_SCORES}, got "
+                                   f"{self.select_on!r}")
+
+
+SELECTION_SCORES = ("T_sur", "T_sur_or_fall")
 
 
 @dataclass
@@ -107,6 +116,12 @@ class IterationRecord:
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
+
+    def score(self, select_on: str = "T_sur") -> float | None:
+        """The increment references' ``select_on`` survival (None: not tracked there)."""
+        if select_on == "T_sur" or self.increment_tracking is None:
+            return self.increment_T_sur
+        return float(self.increment_tracking[select_on])
 
     @classmethod
     def from_json(cls, payload: dict[str, Any]) -> IterationRecord:
@@ -172,18 +187,20 @@ class IncrementalLearner:
             return False
         if len(self.records) > self.cfg.max_iterations:
             return True
-        scores = [r.increment_T_sur for r in self.records]
+        scores = [r.score(self.cfg.select_on) for r in self.records]
         return track_converge_stop(scores, self.cfg.patience,
                                    self.cfg.min_improvement) is not None
 
     @property
     def best(self) -> IterationRecord:
-        """The record with the highest T_sur on the increment references (the earliest on a
-        tie): the model Algorithm 1 returns (T(j) when T(j+1) stopped improving)."""
+        """The record with the highest survival (``cfg.select_on``) on the increment
+        references (the earliest on a tie): the model Algorithm 1 returns (T(j) when T(j+1)
+        stopped improving)."""
         if not self.records:
             raise TkoopConfigError("no iteration has finished yet: call run() first")
+        scores = {r.iteration: r.score(self.cfg.select_on) for r in self.records}
         return max(self.records, key=lambda r: (
-            -math.inf if r.increment_T_sur is None else r.increment_T_sur, -r.iteration))
+            -math.inf if scores[r.iteration] is None else scores[r.iteration], -r.iteration))
 
     def model(self, iteration: int) -> nn.Module:
         return self._load_model(load_checkpoint(self._model_path(iteration)))
@@ -283,13 +300,16 @@ class IncrementalLearner:
         return record
 
     def _tracking(self, j: int, model: nn.Module) -> dict:
+        from tkoop.rl.checkpoint import tensordict_from_plain, tensordict_to_plain
+
         path = self.dir / "tracking" / f"T{j}.pt"
-        if path.is_file():
-            return load_checkpoint(path)
+        if path.is_file():  # the data [N, T] are stored as plain tensors (no pickled class)
+            cached = load_checkpoint(path)
+            return {**cached, "data": tensordict_from_plain(cached["data"])}
         out = self._track(model)
         fault_point("track", j)
         out = {"metrics": out["metrics"], "data": out["data"], "valid": out["valid"]}
-        save_checkpoint(path, out)
+        save_checkpoint(path, {**out, "data": tensordict_to_plain(out["data"])})
         return out
 
     def _append_increment(self, j: int, increments: TrajectoryDataset | None

@@ -50,7 +50,8 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
     header = ["row", "protocol"]
     for k in keys:
         header += [k, f"{k}_ci_low", f"{k}_ci_high"]
-    header += extra + ["T_sur_or_fall_ci_low", "T_sur_or_fall_ci_high"]
+    header += extra + ["T_sur_or_fall_ci_low", "T_sur_or_fall_ci_high", "fall_share_ci_low",
+                       "fall_share_ci_high"]
     csv_rows, md_rows = [], []
     for r, by_protocol in results.items():
         for p, m in by_protocol.items():
@@ -66,6 +67,7 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
                     cell += f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
                 cells.append(cell)
             line += [m.get(k, "") for k in extra] + list(m.get("T_sur_or_fall_ci") or ["", ""])
+            line += list(m.get("fall_share_ci") or ["", ""])
             surv = m.get("E_JrPE_survived")
             cells.append("" if surv is None else f"{surv:.4f}")
             cells += fall_cells(m)
@@ -82,7 +84,8 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
     note = ("Errors: the paper's 1/(T J) average over all T steps (robots keep being simulated "
             "after failing); [low, high]: 95 % bootstrap interval over references. Beside "
             "the paper's T_sur (the joint criterion eps_fail alone): the share of robots that "
-            "fell (base below the spec's fall height or tilted past 60 degrees) and survival "
+            "fell (base below the spec's fall height or tilted past 60 degrees; 95 % Wilson "
+            "interval) and survival "
             "counting those falls too (T_sur_or_fall, not the paper's).")
     write_text_atomic(out_stem.with_suffix(".md"),
                       f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
@@ -96,7 +99,9 @@ def fall_cells(m: dict) -> list[str]:
         return ["", ""]
     ci = m.get("T_sur_or_fall_ci")
     interval = f" [{ci[0]:.1f}, {ci[1]:.1f}]" if ci else ""
-    return [f"{m['fall_share']:.0%}", f"{m['T_sur_or_fall']:.1f}{interval}"]
+    wilson = m.get("fall_share_ci")  # metrics written before it carry the share alone
+    fell = f"{m['fall_share']:.0%}" + (f" [{wilson[0]:.0%}, {wilson[1]:.0%}]" if wilson else "")
+    return [fell, f"{m['T_sur_or_fall']:.1f}{interval}"]
 
 
 def write_kstep_table(epre: dict[str, dict], ks: list[int], out_stem: pathlib.Path, title: str,

@@ -116,6 +116,7 @@ class TrackingShard:
     eps_fail: float
     threads: int
     device: str | None = None
+    state_orientation: str | None = None  # the state's orientation block (None: the paper's)
 
 
 def track_shard(shard: TrackingShard) -> dict:
@@ -125,7 +126,8 @@ def track_shard(shard: TrackingShard) -> dict:
     env = None
     try:
         env = make_tracking_env(shard.robot, shard.refs.batch_size[0], shard.terrain,
-                                steps=shard.cfg.steps, seed=shard.env_seed)
+                                steps=shard.cfg.steps, seed=shard.env_seed,
+                                state_orientation=shard.state_orientation)
         seed = shard.cfg.seed + shard.index
         spec = shard.controller
         if shard.device is not None and spec.model is not None:
@@ -211,15 +213,17 @@ def _run(shards: list[TrackingShard], config: ShardConfig, progress: bool) -> li
 
 def track_sharded(robot: str, terrain: str, env_seed: int, controller: ControllerSpec,
                   refs: TensorDict, cfg: TrackingConfig, eps_fail: float,
-                  config: ShardConfig, progress: bool = True) -> dict:
+                  config: ShardConfig, progress: bool = True,
+                  state_orientation: str | None = None) -> dict:
     """Tracks ``refs`` [N, L] in shards of ``config.references_per_shard`` (see the module
-    doc); the same output as :func:`~tkoop.tracking.track`."""
+    doc); the same output as :func:`~tkoop.tracking.track`. ``state_orientation``: the
+    state's orientation block (:class:`tkoop.robots.StateLayout`; None: the paper's)."""
     config.validate()
     cfg.validate()
     size = config.references_per_shard or refs.batch_size[0]
     devices = config.devices or [None]
     shards = [TrackingShard(k, robot, terrain, env_seed, part, cfg, controller, eps_fail,
-                            config.threads, devices[k % len(devices)])
+                            config.threads, devices[k % len(devices)], state_orientation)
               for k, part in enumerate(shard_references(refs, size))]
     return merge_tracking(_run(shards, config, progress), cfg.steps)
 

@@ -41,6 +41,7 @@ from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statist
 from tkoop.metrics import kstep_prediction_error
 from tkoop.models.koopman import StateNormalizer
 from tkoop.robots import get_robot_spec, load_robot
+from tkoop.robots.spec import StateLayout
 from tkoop.sharded_tracking import ControllerSpec, ShardConfig, track_sharded
 from tkoop.tracking import (
     TrackingConfig,
@@ -92,6 +93,18 @@ class Suite:
     eps_fail: float  # Table 4
     robot: str
     terrain: str
+    layout: StateLayout | None = None  # D(0)'s state (None: the robot's paper layout)
+
+    @property
+    def state_orientation(self) -> str | None:
+        return None if self.layout is None else self.layout.orientation
+
+    def held_joints(self, tolerance: float = 1e-4) -> list[int]:
+        """The joints D(0)'s policy never moved: their recorded targets vary by less than
+        ``tolerance`` [rad] (a legs-only humanoid policy holds the others at q0, with
+        1e-6 rad of exploration noise)."""
+        std = self.initial.rows.get("action").double().std(0)
+        return [int(i) for i in torch.nonzero(std < tolerance).flatten()]
 
 
 def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1,
@@ -118,12 +131,21 @@ def load_suite(initial_path: str, references_path: str, *, held_out: float = 0.1
                  eval_refs=references_tensor(refs.trajectories(eval_ids)),
                  increment_refs=torch.cat(windows, 0),
                  eps_fail=eps_fail or spec.failure_threshold(initial.meta.terrain),
-                 robot=spec.name, terrain=initial.meta.terrain)
+                 robot=spec.name, terrain=initial.meta.terrain,
+                 layout=StateLayout.from_dict(initial.meta.state_layout))
 
 
 @dataclass
 class ControlConfig:
+    """The MPC's weights. Eq. 5 with Q = F = I on the normalised state is the paper's
+    (``Q: 1.0``, no ``state_weights``); ``state_weights`` (block name -> weight, see
+    :meth:`tkoop.robots.StateLayout.weights`) and ``held_joint_weight`` (on the position and
+    velocity of the joints D(0)'s policy never moved, :meth:`Suite.held_joints`) make Q a
+    diagonal over the state blocks instead, times the scalar ``Q`` (not the paper's)."""
+
     Q: float | list[float] = 1.0  # on the normalised state (a list: diagonal over n'); F = Q
+    state_weights: dict[str, float] | None = None  # block -> weight (None: 1 everywhere)
+    held_joint_weight: float | None = None  # on the PD-held joints (None: as the others)
     R: float = 1e-3
     S: float = 0.0  # action smoothing sum_j ||u_j - u_{j-1}||^2 (0: the paper's Eq. 5)
     nndm_candidates: int = 32
@@ -133,6 +155,22 @@ class ControlConfig:
 
     def __post_init__(self) -> None:  # at config time, before any model is trained
         check_scaling(self.qp_scaling, "control.qp_scaling")
+        if self.state_weights is not None:
+            self.state_weights = {str(k): float(v) for k, v in dict(self.state_weights).items()}
+        if (self.state_weights or self.held_joint_weight is not None) and not isinstance(
+                self.Q, (int, float)):
+            raise TkoopConfigError("control.Q must be a scalar when state_weights or "
+                                   "held_joint_weight are set (they make the diagonal)")
+
+    def state_cost(self, suite: Suite) -> float | list[float]:
+        """Q of Eq. 5 on ``suite``'s state: the scalar ``Q``, or ``Q`` times the per-block
+        weights (a diagonal over n')."""
+        if not self.state_weights and self.held_joint_weight is None:
+            return self.Q
+        layout = suite.layout or get_robot_spec(suite.robot).state_layout
+        joints = ({} if self.held_joint_weight is None else
+                  dict.fromkeys(suite.held_joints(), float(self.held_joint_weight)))
+        return [float(self.Q) * w for w in layout.weights(self.state_weights or {}, joints)]
 
 
 NORMALIZATIONS = ("current", "initial")
@@ -190,7 +228,8 @@ class SuiteRunner:
         """The MPC of ``model`` with this runner's weights, or the fixed ``controller``."""
         c = self.control
         return ControllerSpec(method=self.method, model=model, horizon=self.tracking.horizon,
-                              Q=c.Q, R=c.R, S=c.S, qp_scaling=c.qp_scaling, fixed=controller,
+                              Q=c.state_cost(self.suite), R=c.R, S=c.S,
+                              qp_scaling=c.qp_scaling, fixed=controller,
                               nndm={"num_candidates": c.nndm_candidates,
                                     "horizon": c.nndm_horizon,
                                     "iterations": c.nndm_iterations})
@@ -207,9 +246,11 @@ class SuiteRunner:
         if self.shards is not None and not one_batch:
             return track_sharded(self.suite.robot, self.suite.terrain, self.tracking.seed,
                                  self.controller_spec(model, controller), refs, cfg,
-                                 self.suite.eps_fail, self.shards, progress=self.progress)
+                                 self.suite.eps_fail, self.shards, progress=self.progress,
+                                 state_orientation=self.suite.state_orientation)
         env = make_tracking_env(self.suite.robot, refs.batch_size[0], self.suite.terrain,
-                                steps=self.tracking.steps, seed=self.tracking.seed)
+                                steps=self.tracking.steps, seed=self.tracking.seed,
+                                state_orientation=self.suite.state_orientation)
         try:
             act = controller or self.controller(model, env)
             return track(env, act, refs, cfg, self.suite.eps_fail, progress=self.progress)

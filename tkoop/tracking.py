@@ -27,7 +27,15 @@ range; ``"joint"`` uses the joint range alone.
 The tracking data come back as rows [N, steps + 1] (state index s = 0 is the start, s = k + 1
 follows step k) with a validity mask that keeps each robot's states up to and including the
 first failing one plus ``failure_margin`` more, and none from an unstable restart on:
-D_incre, failures included.
+D_incre, failures included. With ``cut_at_fall`` the mask also ends ``failure_margin``
+states after the robot's first fall (:func:`tkoop.metrics.tracking.first_fall`), whichever
+comes first: the road to the fall stays in the data, the robot lying on the ground does not
+(the authors' episodes end at base contact; the joint criterion alone never fires there).
+
+The state's orientation block follows the env (``state_orientation`` of
+:func:`make_tracking_env`); a start state takes the reference's quaternion when the state
+holds one, and the orientation of the reference's MuJoCo state otherwise (a gravity block
+is a function of it).
 """
 
 from __future__ import annotations
@@ -46,7 +54,7 @@ from tkoop.envs.gait import GaitConfig, clock_observation, foot_phases
 from tkoop.envs.kinematics import MjStateLayout, base_kinematics
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics import TrackingTrajectories, tracking_metrics
-from tkoop.metrics.tracking import bootstrap_ci, first_fall
+from tkoop.metrics.tracking import bootstrap_ci, first_fall, wilson_interval
 
 
 @dataclass
@@ -57,6 +65,9 @@ class TrackingConfig:
     push_velocity: float = 0.0  # [m/s]; 0: plain protocol
     push_interval_s: float = 1.5
     failure_margin: int = 10  # states kept in the data after a robot's first failing state
+    cut_at_fall: bool = False  # True: the data also end failure_margin states after the first
+    # fall (base below the fall height or tilted past 60 degrees), as the authors' episodes
+    # end at base contact; False: the joint criterion alone ends them
     seed: int = 0
     bounds: str = "reference"  # reference: each reference's own action range (authors); joint
     reference_key: str = "state_noisy"  # what is tracked: R-hat (paper); "state": R itself
@@ -96,7 +107,7 @@ def start_state(env: LeggedEnv, refs: TensorDict, index: int, key: str = "state_
     qpos[:, env.robot.qpos_adr] = x[:, sl["joint_pos"]]
     qvel[:, env.robot.dof_adr] = x[:, sl["joint_vel"]]
     qpos[:, 2] = x[:, sl["base_height"]].squeeze(-1)
-    if env.layout.with_orientation:
+    if env.layout.orientation == "quat":
         quat = x[:, sl["base_quat"]]
         qpos[:, 3:7] = quat / quat.norm(dim=-1, keepdim=True)
     qvel[:, 0:3] = x[:, sl["base_lin_vel"]]
@@ -211,16 +222,39 @@ class ppo_controller:  # lower case: used like the function it was
                                          batch_size=td.batch_size))["action"]
 
 
+def increment_mask(t_sur: torch.Tensor, fallen_at: torch.Tensor, unstable_at: torch.Tensor,
+                   steps: int, failure_margin: int, cut_at_fall: bool = False) -> torch.Tensor:
+    """(N, steps + 1) bool: the tracked states that enter D_incre. State s = k + 1 follows
+    step k, so robot i first fails at state T_sur_i + 1 and first lies fallen at state
+    fallen_at_i + 1; kept are the states up to the first failing one plus
+    ``failure_margin`` (and, with ``cut_at_fall``, up to the first fallen one plus the
+    margin, whichever is earlier), none from an unstable restart on (state unstable_at + 1).
+
+    >>> increment_mask(torch.tensor([5]), torch.tensor([1]), torch.tensor([8]), 8, 2,
+    ...                cut_at_fall=True).int().tolist()    # fell at step 1: states 0..4
+    [[1, 1, 1, 1, 1, 0, 0, 0, 0]]
+    """
+    index = torch.arange(steps + 1)[None]
+    last_kept = t_sur.long() + 1 + failure_margin
+    if cut_at_fall:
+        last_kept = torch.minimum(last_kept, fallen_at.long() + 1 + failure_margin)
+    return (index <= last_kept[:, None]) & (index <= unstable_at.long()[:, None])
+
+
 def run_extras(t_sur: torch.Tensor, unstable_at: torch.Tensor, fallen_at: torch.Tensor,
                steps: int, qp_counts: tuple[int, int] | None = None) -> dict:
     """The metrics beside the paper's: the share of robots whose simulation went unstable;
+    the share that fell (``fall_share``, with its 95 % Wilson interval ``fall_share_ci``);
     falls that the joint criterion misses (the base down or tipped while the joints still
     follow their targets) and survival counting them too (``T_sur_or_fall``, not the paper's
     T_sur); the share of unconverged QP solves from ``qp_counts`` = (solves, unconverged)."""
     t_sur = t_sur.long()
     with_falls = torch.minimum(t_sur, fallen_at).double()
+    fell = int((fallen_at < steps).sum())
     out = {"unstable_share": float((unstable_at < steps).double().mean()),
-           "fall_share": float((fallen_at < steps).double().mean()),
+           "fall_share": fell / max(len(fallen_at), 1),
+           "fall_share_ci": wilson_interval(fell, len(fallen_at)) if len(fallen_at)
+           else [float("nan"), float("nan")],
            "missed_fall_share": float((fallen_at < t_sur).double().mean()),
            "T_sur_or_fall": float(with_falls.mean()), "T_sur_or_fall_ci": bootstrap_ci(with_falls)}
     if qp_counts is not None:
@@ -297,10 +331,8 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
         qp_counts = tuple(b - a for a, b in zip(counts0, controller.qp_counts()))
     metrics = {**result.summary, **run_extras(result.per_robot["T_sur"], unstable_at,
                                               fallen_at, cfg.steps, qp_counts)}
-    index = torch.arange(cfg.steps + 1)[None]
-    # state s = k + 1 follows step k; robot i first fails at state T_sur_i + 1
-    keep = index <= (result.per_robot["T_sur"][:, None] + 1 + cfg.failure_margin)
-    keep &= index <= unstable_at[:, None]  # state unstable_at + 1 is the restart: dropped
+    keep = increment_mask(result.per_robot["T_sur"], fallen_at, unstable_at, cfg.steps,
+                          cfg.failure_margin, cfg.cut_at_fall)
     actions.append(actions[-1])
     data = TensorDict(state=states, action=torch.stack(actions, 1), mj_state=mj_states,
                       command=refs["command"][:, cfg.start_index:cfg.start_index + 1].expand(
@@ -314,7 +346,7 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
 
 
 def make_tracking_env(robot: str, num_envs: int, terrain: str = "flat", steps: int = 200,
-                      seed: int = 0) -> LeggedEnv:
+                      seed: int = 0, state_orientation: str | None = None) -> LeggedEnv:
     """A LeggedEnv for tracking: no env terminations (eps_fail decides failure), no time-out
     inside the run, commands held (the ppo row is given the references' commands)."""
     from tkoop.envs import CommandConfig, LeggedEnvConfig, TerminationConfig
@@ -322,5 +354,6 @@ def make_tracking_env(robot: str, num_envs: int, terrain: str = "flat", steps: i
     cfg = LeggedEnvConfig(max_episode_steps=steps + 10,
                           commands=CommandConfig(resample_interval_s=None),
                           termination=TerminationConfig(base_contact=False, max_tilt_deg=None,
-                                                        min_base_height=-np.inf))
+                                                        min_base_height=-np.inf),
+                          state_orientation=state_orientation)
     return LeggedEnv(robot, num_envs=num_envs, terrain=terrain, seed=seed, config=cfg)

@@ -39,6 +39,8 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
                    max_episode_steps=part.length + 10)
     if cfg.get("terrain"):
         env_cfg["terrain"] = str(cfg.terrain)
+    if cfg.get("state_orientation"):  # the recorded state x_t (the policy observes the same)
+        env_cfg["state_orientation"] = str(cfg.state_orientation)
     seed = int(cfg.seed) + (0 if kind == "initial" else 1000)
     collection = cfg.get("collection", {"backend": "rollout"})
     if collection["backend"] == "rollout":
@@ -58,7 +60,8 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
         run.set("state_noisy", add_reference_noise(run["state"], part.noise, part.noise_seed))
         extra = {"noise": part.noise, "noise_seed": part.noise_seed}
     meta = DatasetMeta(kind=kind, robot=spec.name, terrain=env_cfg.get("terrain", "flat"),
-                       state_layout=spec.state_layout.to_dict(), action_dim=spec.num_joints,
+                       state_layout=spec.layout(env_cfg.get("state_orientation")).to_dict(),
+                       action_dim=spec.num_joints,
                        scale=cfg.scale, seed=seed, policy_sha256=policy_sha,
                        extra={**extra, "length": part.length, "exploration": part.exploration,
                               "policy": str(cfg.policy),

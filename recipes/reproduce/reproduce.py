@@ -65,7 +65,9 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
         subprocess.run([sys.executable, str(root / "recipes/datasets/build.py"),
                         f"--config-name={cfg.datasets.config_name}", f"out_dir={data}",
                         f"policy={hydra.utils.to_absolute_path(cfg.policy)}",
-                        f"hydra.run.dir={data}/hydra", *cfg.datasets.overrides], check=True)
+                        f"hydra.run.dir={data}/hydra", *cfg.datasets.overrides,
+                        *([f"state_orientation={cfg.state_orientation}"]
+                          if cfg.get("state_orientation") else [])], check=True)
 
 
 def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,

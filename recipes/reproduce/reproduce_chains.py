@@ -18,6 +18,7 @@ from torchrl.record.loggers import get_logger
 from tkoop.errors import TkoopConfigError
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
+from tkoop.robots import get_robot_spec
 from tkoop.sharded_tracking import shard_config
 from tkoop.suite import ControlConfig, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig
@@ -38,12 +39,19 @@ def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
 def suite_of(cfg: DictConfig):
     """The suite (splits of D(0) and R) a reproduction config describes."""
     data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
-    return load_suite(str(data / "initial"), str(data / "references"),
-                      held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
-                      increment_references=cfg.increment_references,
-                      increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
-                      eps_fail=cfg.eps_fail,
-                      state_std_floor=float(cfg.model.state_std_floor))
+    suite = load_suite(str(data / "initial"), str(data / "references"),
+                       held_out=float(cfg.held_out), eval_references=int(cfg.eval_references),
+                       increment_references=cfg.increment_references,
+                       increment_offsets=tuple(cfg.increment_offsets), seed=int(cfg.seed),
+                       eps_fail=cfg.eps_fail,
+                       state_std_floor=float(cfg.model.state_std_floor))
+    want = get_robot_spec(suite.robot).layout(cfg.get("state_orientation")).orientation
+    if suite.state_orientation != want:
+        raise TkoopConfigError(
+            f"{data} holds states with orientation {suite.state_orientation!r}, the config "
+            f"asks for {want!r} (state_orientation): point datasets.out_dir at another folder "
+            f"(they are then built there), or set state_orientation to the data's")
+    return suite
 
 
 def finished_run_parser(doc: str, pushes: list[float], out: str) -> argparse.ArgumentParser:
@@ -104,7 +112,8 @@ def selected_iteration(row: Row, learner: IncrementalLearner, cfg: DictConfig) -
         return 0
     if row.select == "last":
         return len(records) - 1
-    return track_converge_selection([r.increment_T_sur for r in records],
+    select_on = str(cfg.algorithm.get("select_on", "T_sur"))
+    return track_converge_selection([r.score(select_on) for r in records],
                                     int(cfg.algorithm.patience),
                                     float(cfg.algorithm.min_improvement))
 
@@ -181,7 +190,8 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
                             data_increment=chain.data_increment,
                             dimension_increment=chain.dimension_increment,
                             min_improvement=float(cfg.algorithm.min_improvement),
-                            patience=patience)
+                            patience=patience,
+                            select_on=str(cfg.algorithm.get("select_on", "T_sur")))
     runner = runner_for(cfg, suite, chain.method)
     bootstrap = name != "incremental" and chain.iterate and "incremental" in learners
     stamp_new_chain(runs / name, learners["incremental"].dir if bootstrap else None)

@@ -99,8 +99,17 @@ class LeggedEnvConfig:
     reset: ResetConfig = field(default_factory=ResetConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     gait: GaitConfig | None = None  # a gait clock (biped policies; tkoop.envs.gait)
+    # the orientation block of the paper's state x_t (tkoop.robots.StateLayout): quat |
+    # gravity | none; None: the paper's (quaternion for quadrupeds, none for humanoids)
+    state_orientation: str | None = None
 
     def validate(self) -> None:
+        if self.state_orientation is not None:
+            from tkoop.robots.spec import ORIENTATIONS
+
+            if self.state_orientation not in ORIENTATIONS:
+                raise TkoopConfigError(f"state_orientation must be one of {ORIENTATIONS} or "
+                                       f"None, got {self.state_orientation!r}")
         if self.decimation < 1:
             raise TkoopConfigError(f"decimation must be >= 1, got {self.decimation}")
         if self.max_episode_steps < 1:

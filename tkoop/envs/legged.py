@@ -104,7 +104,7 @@ class LeggedEnv(EnvBase):
                                    f"RobotSpec.feet (left first), or gait=None")
         self.terrain = terrain
         self.num_envs = num_envs
-        self.layout = spec.state_layout
+        self.layout = spec.layout(self.cfg.state_orientation)
         self.control_dt = self.robot.model.opt.timestep * self.cfg.decimation  # [s]
         self.unstable_resets = 0
 
@@ -232,8 +232,10 @@ class LeggedEnv(EnvBase):
         """The paper's state, the policy observation and the reward inputs (``_cache``)."""
         joint_pos, joint_vel = qpos[:, self.robot.qpos_adr], qvel[:, self.robot.dof_adr]
         blocks = [joint_pos, joint_vel, qpos[:, 2:3], kin.lin_vel_w]  # StateLayout order
-        if self.layout.with_orientation:
+        if self.layout.orientation == "quat":
             blocks.append(qpos[:, 3:7])
+        elif self.layout.orientation == "gravity":
+            blocks.append(kin.gravity_b)
         blocks.append(kin.ang_vel_w)
         state = np.concatenate(blocks, -1, dtype=np.float32)
         f32 = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(

@@ -38,6 +38,7 @@ def make_env(env_cfg: Mapping[str, Any], *, num_envs: int | None = None, seed: i
     cfg.reward.clip_nonnegative = bool(reward.get("clip_nonnegative", True))
     if env_cfg.get("gait"):  # a gait clock in the observation (biped policies)
         cfg.gait = GaitConfig(**dict(env_cfg["gait"]))
+    cfg.state_orientation = env_cfg.get("state_orientation")  # the state x_t, not the policy's
     return LeggedEnv(env_cfg["robot"], num_envs=num_envs or int(env_cfg["num_envs"]),
                      terrain=env_cfg.get("terrain", "flat"),
                      seed=int(env_cfg.get("seed", 0) if seed is None else seed), config=cfg)

@@ -30,26 +30,47 @@ RobotKind = Literal["quadruped", "humanoid"]
 Terrain = Literal["flat", "rough"]
 
 
+Orientation = Literal["quat", "gravity", "none"]
+ORIENTATIONS: tuple[str, ...] = ("quat", "gravity", "none")
+
+
 @dataclass(frozen=True)
 class StateLayout:
     """The paper's system state :math:`x_t` (Section 4.1).
 
     Quadrupeds: :math:`x = (j, \\dot j, p^z, \\dot p, r, \\dot r)`, humanoids drop the
-    orientation :math:`r`: :math:`x = (j, \\dot j, p^z, \\dot p, \\dot r)`.
+    orientation :math:`r` (the paper calls it optional for them):
+    :math:`x = (j, \\dot j, p^z, \\dot p, \\dot r)`.
 
     - ``joint_pos`` j (J,) [rad], local joint coordinates
     - ``joint_vel`` dj (J,) [rad/s]
     - ``base_height`` p^z (1,) [m], world z of the root frame
     - ``base_lin_vel`` dp (3,) [m/s], root linear velocity in the world frame
-    - ``base_quat`` r (4,) quaternion (w, x, y, z), world frame (quadrupeds only)
+    - ``base_quat`` r (4,) quaternion (w, x, y, z), world frame (``orientation="quat"``)
+    - ``base_gravity`` g_b (3,) the unit gravity vector in the base frame,
+      :math:`g_b = R^\\top (0, 0, -1)` (``orientation="gravity"``): the tilt alone, blind to
+      the heading, smooth and without the quaternion's sign ambiguity; upright is (0, 0, -1)
     - ``base_ang_vel`` dr (3,) [rad/s], root angular velocity in the world frame
 
     So 2 J + 11 dims for quadrupeds (35 for J = 12) and 2 J + 7 for humanoids
-    (45 for H1, J = 19; 53 for G1-23, J = 23).
+    (45 for H1, J = 19; 53 for G1-23, J = 23), 2 J + 10 with gravity.
+
+    >>> StateLayout(19, orientation="gravity").dim
+    48
     """
 
     num_joints: int
-    with_orientation: bool
+    orientation: Orientation = "quat"
+
+    def __post_init__(self) -> None:
+        if self.orientation not in ORIENTATIONS:
+            raise TkoopConfigError(f"state orientation must be one of {ORIENTATIONS}, got "
+                                   f"{self.orientation!r}")
+
+    @property
+    def with_orientation(self) -> bool:
+        """True when the state holds the root quaternion (the quadrupeds' paper layout)."""
+        return self.orientation == "quat"
 
     @property
     def fields(self) -> tuple[tuple[str, int], ...]:
@@ -60,8 +81,10 @@ class StateLayout:
             ("base_height", 1),
             ("base_lin_vel", 3),
         ]
-        if self.with_orientation:
+        if self.orientation == "quat":
             blocks.append(("base_quat", 4))
+        elif self.orientation == "gravity":
+            blocks.append(("base_gravity", 3))
         blocks.append(("base_ang_vel", 3))
         return tuple(blocks)
 
@@ -78,10 +101,46 @@ class StateLayout:
             start += size
         return out
 
+    def weights(self, blocks: Mapping[str, float], joints: Mapping[int, float] | None = None
+                ) -> list[float]:
+        """A per-dimension weight vector (n',): 1 everywhere, ``blocks[name]`` on each entry
+        of block ``name``, then ``joints[i]`` on joint i's position and velocity entries.
+
+        >>> StateLayout(2, "none").weights({"base_height": 10.0}, joints={1: 0.0})
+        [1.0, 0.0, 1.0, 0.0, 10.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+        """
+        sl = self.slices()
+        unknown = sorted(set(blocks) - set(sl))
+        if unknown:
+            raise TkoopConfigError(f"state weights name blocks {unknown} that this state "
+                                   f"does not have; its blocks are {list(sl)}")
+        out = [1.0] * self.dim
+        for name, weight in blocks.items():
+            if weight < 0:
+                raise TkoopConfigError(f"state weight {name}={weight}: weights must be >= 0")
+            for i in range(sl[name].start, sl[name].stop):
+                out[i] = float(weight)
+        for joint, weight in (joints or {}).items():
+            if not 0 <= joint < self.num_joints or weight < 0:
+                raise TkoopConfigError(f"joint weight {joint}={weight}: need 0 <= joint < "
+                                       f"{self.num_joints} and weight >= 0")
+            out[joint] = out[self.num_joints + joint] = float(weight)
+        return out
+
     def to_dict(self) -> dict:
-        """A JSON-serialisable description (stored with datasets)."""
-        return {"num_joints": self.num_joints, "with_orientation": self.with_orientation,
-                "fields": [list(f) for f in self.fields], "dim": self.dim}
+        """A JSON-serialisable description (stored with datasets). The paper's layouts keep
+        the form datasets were stored with before the gravity option existed."""
+        out = {"num_joints": self.num_joints, "with_orientation": self.with_orientation,
+               "fields": [list(f) for f in self.fields], "dim": self.dim}
+        if self.orientation == "gravity":
+            out["orientation"] = "gravity"
+        return out
+
+    @classmethod
+    def from_dict(cls, payload: Mapping) -> StateLayout:
+        orientation = payload.get("orientation") or (
+            "quat" if payload["with_orientation"] else "none")
+        return cls(int(payload["num_joints"]), orientation)
 
 
 @dataclass(frozen=True)
@@ -175,7 +234,16 @@ class RobotSpec:
 
     @property
     def state_layout(self) -> StateLayout:
-        return StateLayout(self.num_joints, with_orientation=self.kind == "quadruped")
+        """The paper's state: with the root quaternion for quadrupeds, without orientation
+        for humanoids."""
+        return self.layout()
+
+    def layout(self, orientation: str | None = None) -> StateLayout:
+        """The state with ``orientation`` (``quat``, ``gravity``, ``none``; None: the
+        paper's choice for this kind of robot, :attr:`state_layout`)."""
+        if orientation is None:
+            orientation = "quat" if self.kind == "quadruped" else "none"
+        return StateLayout(self.num_joints, orientation)
 
     def failure_threshold(self, terrain: str) -> float:
         """eps_fail of Table 4 for this robot on ``terrain``."""

@@ -8,6 +8,8 @@ out_dir: data/${suite}/${scale}
 seed: 1
 terrain: null                 # null: the walking policy's own terrain (its env config);
                               # flat | rough: another (e.g. a flat policy's data on rough ground)
+state_orientation: null       # the state's orientation block: null: the paper's (quaternion
+                              # for quadrupeds, none for humanoids); quat | gravity | none
 collection:                   # how the walking policy's rollouts are run
   backend: rollout            # rollout: one env, its RNG running on from round to round (the
                               # datasets so far); direct | process | ray: shards of num_envs

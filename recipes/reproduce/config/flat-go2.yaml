@@ -36,6 +36,9 @@ track_increment_refs: needed # needed: the increment refs are tracked where Algo
                              # them (D_incre; TrackConverge on Ours' chain); all: every row
                              # and every chain's last iteration too (about 10 min more a seed)
 eps_fail: null               # null: Table 4
+state_orientation: null      # the state's orientation block (datasets and tracking): null:
+                             # the paper's (quaternion for quadrupeds, none for humanoids);
+                             # gravity: the base-frame gravity vector (tilt); quat | none
 normalization: current       # current: each T(j) on D(j)'s state statistics (authors' code);
                              # initial: D(0)'s for every T(j) (a fixed MPC cost)
 algorithm:
@@ -43,6 +46,8 @@ algorithm:
   max_iterations: 2          # increments after T(0); the paper: until TrackConverge
   min_improvement: 0.0       # TrackConverge: stop when T_sur does not grow
   patience: 1                # non-improving iterations before TrackConverge (paper: 1)
+  select_on: T_sur           # the increment survival TrackConverge reads: T_sur (the paper's
+                             # joint criterion) | T_sur_or_fall (a fall ends a run too)
   stop_at_convergence: false # false: every chain runs max_iterations and TrackConverge picks
                              # Ours' model afterwards (same selection, and the ablations and
                              # incremental_all see every iteration); true: Ours' chain stops
@@ -81,6 +86,9 @@ tracking:
   horizon: 16                # H (Table 5)
   push_interval_s: 1.5       # IsaacLab push event
   failure_margin: 10         # states kept in D_incre after a robot's first failing state
+  cut_at_fall: false         # true: D_incre also ends failure_margin states after the first
+                             # fall (base low or tilted past 60 deg; the authors' episodes end
+                             # at base contact); false: the joint criterion alone
   seed: ${seed}
   bounds: reference          # MPC box. reference: each reference's own action range, within
                              # the joint range (the authors' clamp); joint: the joint range
@@ -95,6 +103,10 @@ tracking_shards:             # tracking over workers (tkoop.sharded_tracking): s
   ray_init_config: {}
 control:
   Q: 1.0                     # on the normalised state; F = Q (the authors' weights)
+  state_weights: null        # {block: weight} times Q, e.g. {base_height: 10, base_gravity:
+                             # 10} (tkoop.robots.StateLayout blocks); null: Q = I (the paper)
+  held_joint_weight: null    # weight on the PD-held joints' position and velocity (those
+                             # D(0)'s policy never moved); null: as the other joints
   R: 1.0e-3                  # > 0: the Hessian stays positive definite (authors: 0)
   S: 0.0                     # action smoothing sum ||u_j - u_j-1||^2 (paper / authors: none)
   nndm_candidates: 32        # random shooting (Nagabandi et al.)
