@@ -25,8 +25,9 @@ from reproduce_chains import (  # noqa: E402
     load_finished_run,
     selected_iteration,
 )
-from reproduce_rows import LABELS, ROWS  # noqa: E402
 from reproduce_tracking import row_tracker  # noqa: E402
+
+from tkoop.experiment.rows import LABELS, ROWS  # noqa: E402
 
 
 def main() -> None:

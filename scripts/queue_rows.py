@@ -33,7 +33,7 @@ import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_rows import ROWS  # noqa: E402
+from tkoop.experiment.rows import ROWS  # noqa: E402
 
 # the repository whose history orders the commits (another one in the tests)
 REPO = pathlib.Path(os.environ.get("TKOOP_QUEUE_REPO", ROOT))

@@ -61,6 +61,7 @@ from torch import nn
 from tkoop.atomic import write_json_atomic
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
 from tkoop.errors import TkoopConfigError, TkoopDataError
+from tkoop.options import SELECTION_SCORES
 from tkoop.rl.checkpoint import fault_point, load_checkpoint, save_checkpoint
 
 
@@ -97,7 +98,6 @@ class IncrementalConfig:
                                    f"{self.select_on!r}")
 
 
-SELECTION_SCORES = ("T_sur", "T_sur_or_fall")
 
 
 @dataclass

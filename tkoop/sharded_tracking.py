@@ -42,9 +42,10 @@ from tqdm import tqdm
 
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics.tracking import summarize
+from tkoop.options import SHARD_BACKENDS
 from tkoop.tracking import TrackingConfig, make_tracking_env, model_controller, run_extras, track
 
-BACKENDS = ("direct", "process", "ray")
+BACKENDS = SHARD_BACKENDS
 
 
 @dataclass

@@ -40,6 +40,7 @@ from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.methods import MethodConfig, build_loss, build_model, dataset_statistics
 from tkoop.metrics import kstep_prediction_error
 from tkoop.models.koopman import StateNormalizer
+from tkoop.options import NORMALIZATIONS
 from tkoop.robots import get_robot_spec, load_robot
 from tkoop.robots.spec import StateLayout
 from tkoop.sharded_tracking import ControllerSpec, ShardConfig, track_sharded
@@ -173,7 +174,6 @@ class ControlConfig:
         return [float(self.Q) * w for w in layout.weights(self.state_weights or {}, joints)]
 
 
-NORMALIZATIONS = ("current", "initial")
 
 
 class SuiteRunner:

@@ -55,6 +55,7 @@ from tkoop.envs.kinematics import MjStateLayout, base_kinematics
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics import TrackingTrajectories, tracking_metrics
 from tkoop.metrics.tracking import bootstrap_ci, first_fall, wilson_interval
+from tkoop.options import TRACKING_BOUNDS
 
 
 @dataclass
@@ -83,7 +84,7 @@ class TrackingConfig:
             raise TkoopConfigError("failure_margin must be >= 0")
 
 
-BOUNDS = ("reference", "joint")
+BOUNDS = TRACKING_BOUNDS
 
 
 def references_tensor(trajectories: list[TensorDict]) -> TensorDict:

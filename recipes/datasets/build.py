@@ -18,18 +18,21 @@ import pathlib
 import time
 
 import hydra
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-from tkoop.data import DatasetMeta, TrajectoryDataset, file_sha256
-from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
-from tkoop.data.parallel import collect_sharded
-from tkoop.rl.ppo import load_walking_policy, make_env
-from tkoop.robots import get_robot_spec
+from tkoop.experiment import DatasetsConfig, check_config
 
 
-def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
-          policy_sha: str, out: pathlib.Path) -> TrajectoryDataset:
+def build(cfg: DictConfig, kind: str, actor, policy_cfg: dict, policy_sha: str,
+          out: pathlib.Path):
+    """D(0) (``kind="initial"``) or R (``"references"``) into ``out / kind``, kept when it
+    exists; a :class:`tkoop.data.TrajectoryDataset`."""
+    from tkoop.data import DatasetMeta, TrajectoryDataset
+    from tkoop.data.collect import add_reference_noise, collect_walking_trajectories
+    from tkoop.data.parallel import collect_sharded
+    from tkoop.rl.ppo import make_env
+    from tkoop.robots import get_robot_spec
+
     part = cfg[kind]
     path = out / kind
     if (path / "metadata.json").exists():
@@ -76,6 +79,12 @@ def build(cfg: DictConfig, kind: str, actor: torch.nn.Module, policy_cfg: dict,
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_config(cfg, DatasetsConfig)  # before the policy is loaded or a robot simulated
+    import torch
+
+    from tkoop.data import file_sha256
+    from tkoop.rl.ppo import load_walking_policy
+
     torch.set_num_threads(2)
     torch.manual_seed(int(cfg.seed))
     policy_path = pathlib.Path(hydra.utils.to_absolute_path(cfg.policy))

@@ -44,10 +44,10 @@ from reproduce_chains import (  # noqa: E402
     runner_for,
     suite_of,
 )
-from reproduce_rows import CHAINS  # noqa: E402
 
 from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic  # noqa: E402
 from tkoop.errors import TkoopConfigError  # noqa: E402
+from tkoop.experiment.rows import CHAINS  # noqa: E402
 from tkoop.methods import load_model, model_payload  # noqa: E402
 from tkoop.metrics import kstep_prediction_error  # noqa: E402
 from tkoop.models.least_squares import (  # noqa: E402

@@ -11,11 +11,11 @@ import time
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
-from reproduce_rows import CHAINS, ROWS, Row
 from reproduce_settings import stamp_new_chain
 from torchrl.record.loggers import get_logger
 
 from tkoop.errors import TkoopConfigError
+from tkoop.experiment.rows import CHAINS, ROWS, Row
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
 from tkoop.robots import get_robot_spec

@@ -8,10 +8,10 @@ import pathlib
 
 import torch
 from omegaconf import DictConfig
-from reproduce_rows import CHAINS, LABELS, ROWS
 from reproduce_settings import UNKNOWN_CODE, result_settings
 
 from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
+from tkoop.experiment.rows import CHAINS, LABELS, ROWS
 from tkoop.reporting import (
     plot_joint_tracking,
     plot_kstep,

@@ -19,8 +19,7 @@ import pathlib
 import statistics
 import sys
 
-from reproduce_rows import LABELS
-
+from tkoop.experiment.rows import LABELS
 from tkoop.reporting import fall_cells
 
 # Tables 6-12 (Flat-ANYmal-D, Flat-A1, Flat-Go2, Rough-Go2, Flat-H1, Flat-G1, Rough-G1):

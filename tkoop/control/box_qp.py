@@ -46,8 +46,9 @@ from dataclasses import dataclass
 import torch
 
 from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
+from tkoop.options import QP_SCALINGS
 
-SCALINGS = ("none", "jacobi")
+SCALINGS = QP_SCALINGS
 
 
 def check_scaling(scaling: str, name: str = "scaling") -> str:

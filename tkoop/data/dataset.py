@@ -175,13 +175,21 @@ class TrajectoryDataset:
                     f"at {path} is incomplete: rebuild it")
 
     def verify(self) -> None:
-        """Recomputes each chunk's SHA-256; raises :class:`TkoopDataError` on a mismatch."""
+        """Recomputes each chunk's SHA-256 and checks that its states and actions are finite;
+        raises :class:`TkoopDataError` on a mismatch or a NaN / inf (a file written by other
+        code can carry matching hashes over broken numbers)."""
         for chunk in self.meta.chunks:
             rows = self._rows[chunk["start"]:chunk["stop"]]
             if _chunk_sha256(rows) != chunk["sha256"]:
                 raise TkoopDataError(
                     f"rows {chunk['start']}:{chunk['stop']} of {self.path} do not match their "
                     f"hash: the storage was modified or corrupted; rebuild the dataset")
+            for key in ("state", "state_noisy", "action"):
+                if key in rows.keys() and not torch.isfinite(rows.get(key)).all():
+                    bad = int((~torch.isfinite(rows.get(key))).any(-1).sum())
+                    raise TkoopDataError(
+                        f"{self.path}: {bad} rows of {key!r} in rows {chunk['start']}:"
+                        f"{chunk['stop']} hold NaN or inf; the dataset is broken: rebuild it")
 
     # ------------------------------------------------------------------ growth
     def extend(self, trajectories: TensorDict, valid: torch.Tensor | None = None) -> None:

@@ -35,8 +35,9 @@ from tqdm import tqdm
 
 from tkoop.data.collect import ROW_KEYS
 from tkoop.errors import TkoopConfigError, TkoopDataError
+from tkoop.options import SHARD_BACKENDS
 
-BACKENDS = ("direct", "process", "ray")
+BACKENDS = SHARD_BACKENDS
 
 
 class ShardEnvFactory:

@@ -25,13 +25,14 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from tkoop.errors import TkoopConfigError
+from tkoop.options import STATE_ORIENTATIONS
 
 RobotKind = Literal["quadruped", "humanoid"]
 Terrain = Literal["flat", "rough"]
 
 
 Orientation = Literal["quat", "gravity", "none"]
-ORIENTATIONS: tuple[str, ...] = ("quat", "gravity", "none")
+ORIENTATIONS = STATE_ORIENTATIONS
 
 
 @dataclass(frozen=True)
