@@ -86,7 +86,7 @@ def test_two_processes_match_one_with_the_same_global_batch(tmp_path, local) -> 
     mp.spawn(_worker, args=(2, str(tmp_path / "data"), init, str(tmp_path / "out"), local),
              nprocs=2)
     for rank in range(2):
-        got = torch.load(tmp_path / f"out.{rank}", weights_only=False)
+        got = torch.load(tmp_path / f"out.{rank}", weights_only=True)
         assert set(got["seen"]) == {4} and len(got["seen"]) == len(seen)  # a half each
         assert got["losses"] == pytest.approx(want_losses, rel=1e-5)  # float32 sums
         for name, tensor in want_weights.items():
@@ -109,7 +109,7 @@ def test_two_processes_resume_from_rank_0s_checkpoint(tmp_path) -> None:
                             str(tmp_path / "out"), False,
                             (str(partial), str(tmp_path / "missing.pt"))), nprocs=2)
     for rank in range(2):
-        got = torch.load(tmp_path / f"out.{rank}", weights_only=False)
+        got = torch.load(tmp_path / f"out.{rank}", weights_only=True)
         assert len(got["seen"]) == 2 * len(seen) // 3  # epochs 2 and 3 only
         assert got["losses"] == pytest.approx(want_losses, rel=1e-5)
         for name, tensor in want_weights.items():

@@ -13,20 +13,24 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes" /
 from summarize import PAPER, summarize, summarize_suites  # noqa: E402
 
 
-def _metrics(suite: str, seed: int, t_sur: dict[str, float]) -> dict:
+def _metrics(suite: str, seed: int, t_sur: dict[str, float], falls: bool = True) -> dict:
     rows = {}
     for row, t in t_sur.items():
         m = {"T_sur": t, "T_sur_ci": [t - 2, t + 1], "E_JrPE": t / 4000,
-             "E_JrPE_ci": [t / 4000 - 1e-3, t / 4000 + 1e-3], "E_JrAE": 50.0}
+             "E_JrPE_ci": [t / 4000 - 1e-3, t / 4000 + 1e-3], "E_JrAE": 50.0,
+             "E_RPE": 0.1, "E_ROE": 0.04}
+        if falls:  # two steps lost to falls, none of the robots down at the end
+            m.update(T_sur_or_fall=t - 2, fall_share=0.0, fall_share_ci=[0.0, 0.3])
         rows[row] = {"label": row, "tracking": {"0.0": m}}
     return {"suite": suite, "scale": "cpu", "seed": seed, "eval_references": 8,
             "eps_fail": 0.16, "rows": rows, "chains": {}}
 
 
-def _write(root: pathlib.Path, suite: str, seed: int, t_sur: dict[str, float]) -> None:
+def _write(root: pathlib.Path, suite: str, seed: int, t_sur: dict[str, float],
+           falls: bool = True) -> None:
     folder = root / suite / "cpu" / f"seed{seed}"
     folder.mkdir(parents=True)
-    (folder / "metrics.json").write_text(json.dumps(_metrics(suite, seed, t_sur)))
+    (folder / "metrics.json").write_text(json.dumps(_metrics(suite, seed, t_sur, falls)))
 
 
 def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
@@ -46,8 +50,10 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
     assert (tmp_path / "summary.csv").is_file()
     # each suite's targets follow the table, with the suite's why.md where there is one
     assert "### flat-go2: targets (plain protocol, mean over seeds 0, 1)" in text
-    assert "192.0 against 185.6: **met**" in text and "Pairs in the paper's order: 1 of 1" in text
-    assert "180.0 against 191.4: **not met, 1.4 steps short of 181.4**" in text
+    assert ("192.0 against 185.6: met by the paper's T_sur; 190.0 counting falls: met; target "
+            "**met**") in text and "Pairs in the paper's order: 1 of 1" in text
+    assert ("180.0 against 191.4: not met, 1.4 steps short of 181.4 by the paper's T_sur; "
+            "178.0 counting falls: not met, 3.4 steps short of 181.4; target **not met**") in text
     (tmp_path / "flat-a1" / "cpu" / "why.md").write_text("Flat-A1 is short because X.\n")
     text = summarize_suites(tmp_path)
     assert text.index("short of 181.4") < text.index("Flat-A1 is short because X.") < text.index(
@@ -69,15 +75,38 @@ def test_targets_name_ours_distance_and_each_reversed_pair(tmp_path) -> None:
     for seed, t_sur in enumerate(seeds):
         _write(tmp_path, "flat-a1", seed, t_sur)
     text = summarize(tmp_path / "flat-a1" / "cpu")
-    assert "181.0 against 191.4: **not met, 0.4 steps short of 181.4**" in text
+    assert "181.0 against 191.4: not met, 0.4 steps short of 181.4 by the paper's T_sur" in text
     assert "Table 7): Ours 191.4 > DKUC 177.0 > DKRL 161.6 > DKAC 10.9 > NNDM 3.8" in text
     assert "here: Ours 181.0 > DKRL 153.5 > DKUC 150.0 > DKAC 50.0 > NNDM 47.5" in text
     assert "Pairs in the paper's order: 9 of 10." in text
     assert ("**reversed**: DKUC 150.0 <= DKRL 153.5 (paper 177.0 > 161.6), in 2 of 2 seeds, "
             "intervals apart in 1.") in text
     assert "DKAC 50.0 <= NNDM" not in text  # reversed in seed 1 only, not on average
-    _write(tmp_path, "flat-go2", 0, {"incremental": 176.0})
-    assert "176.0 against 185.6: **met**" in summarize(tmp_path / "flat-go2" / "cpu")
+    _write(tmp_path, "flat-go2", 0, {"incremental": 178.0})  # 175.58 is the bar
+    assert "178.0 against 185.6: met by the paper's T_sur; 176.0 counting falls: met; target " \
+        "**met**" in summarize(tmp_path / "flat-go2" / "cpu")
+
+
+def test_a_target_met_by_the_joint_metric_with_the_robots_down_is_not_met(tmp_path) -> None:
+    """Flat-H1 (paper 193.25): T_sur 199.3 by the joint criterion, every robot fallen by step
+    70: the target is missed; the root errors stand beside the paper's (Table 10)."""
+    m = _metrics("flat-h1", 0, {"incremental": 199.3})
+    m["rows"]["incremental"]["tracking"]["0.0"].update(
+        T_sur_or_fall=70.5, fall_share=1.0, fall_share_ci=[0.993, 1.0], E_RPE=0.5507,
+        E_ROE=0.2766)
+    folder = tmp_path / "flat-h1" / "cpu" / "seed0"
+    folder.mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps(m))
+    text = summarize(tmp_path / "flat-h1" / "cpu")
+    assert ("199.3 against 193.3: met by the paper's T_sur; 70.5 counting falls: not met, "
+            "112.8 steps short of 183.3; target **not met** (both must meet it)") in text
+    assert ("Ours' robots that fell: 100% [99%, 100%]; root errors E_RPE 0.5507 (paper "
+            "0.0515), E_ROE 0.2766 (paper 0.0254).") in text
+    for key in ("T_sur_or_fall", "fall_share", "fall_share_ci"):  # metrics before the falls
+        del m["rows"]["incremental"]["tracking"]["0.0"][key]
+    (folder / "metrics.json").write_text(json.dumps(m))
+    assert "by the paper's T_sur (these metrics predate the fall metrics: **not judged**)" in \
+        summarize(tmp_path / "flat-h1" / "cpu")
 
 
 def test_typed_paper_values_give_the_papers_table_1_averages() -> None:
@@ -166,7 +195,7 @@ def test_the_falls_table_follows_table_1(tmp_path) -> None:
         folder = tmp_path / "flat-g1" / "cpu" / f"seed{seed}"
         folder.mkdir(parents=True)
         (folder / "metrics.json").write_text(json.dumps(m))
-    _write(tmp_path, "flat-a1", 0, {"incremental": 180.0})  # older metrics: no fall columns
+    _write(tmp_path, "flat-a1", 0, {"incremental": 180.0}, falls=False)  # older metrics
     text = summarize_suites(tmp_path)
     table = text[text.index("## Falls beside T_sur"):text.index("## Targets per suite")]
     assert "| row | flat-g1 fell / T_sur_or_fall |" in table and "flat-a1" not in table

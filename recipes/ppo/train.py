@@ -35,7 +35,7 @@ from tqdm import tqdm
 from tkoop.atomic import atomic_open, savefig_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.policies import make_walking_actor_critic
-from tkoop.rl import load_checkpoint, save_checkpoint
+from tkoop.rl import load_checkpoint, save_checkpoint, tensordict_from_plain, tensordict_to_plain
 from tkoop.rl.curriculum import CommandCurriculum
 from tkoop.rl.ppo import (
     adapt_learning_rate,
@@ -102,8 +102,9 @@ def main(cfg: DictConfig) -> None:
         obs_norm.load_state_dict(ckpt["obs_norm"])
         optimizer.load_state_dict(ckpt["optimizer"])
         collector.load_state_dict(ckpt["collector"])
-        env.load_simulation_state(ckpt["env"])
-        collector._carrier = ckpt["carrier"]  # the observation the next batch continues from
+        env.load_simulation_state(simulation_state_from_plain(ckpt["env"]))
+        # the observation the next batch continues from
+        collector._carrier = tensordict_from_plain(ckpt["carrier"])
         torch.set_rng_state(ckpt["torch_rng"])
         lr, iteration, history = ckpt["lr"], ckpt["iteration"], ckpt["history"]
         if curriculum is not None:
@@ -194,7 +195,8 @@ def main(cfg: DictConfig) -> None:
             save_checkpoint(last, {
                 "loss_module": loss_module.state_dict(), "obs_norm": obs_norm.state_dict(),
                 "optimizer": optimizer.state_dict(), "collector": collector.state_dict(),
-                "env": env.simulation_state(), "carrier": collector._carrier.clone(),
+                "env": simulation_state_to_plain(env.simulation_state()),
+                "carrier": tensordict_to_plain(collector._carrier.clone()),
                 "torch_rng": torch.get_rng_state(), "lr": lr, "iteration": iteration,
                 "history": history, "config": config,
                 "curriculum": curriculum.state_dict() if curriculum else None})
@@ -209,6 +211,18 @@ def main(cfg: DictConfig) -> None:
     write_history(history, run_dir)
     print(f"done: {iteration} iterations, {iteration * frames_per_batch} frames, "
           f"{wall / 60:.1f} min this session; policy at {run_dir / 'policy.pt'}")
+
+
+def simulation_state_to_plain(state: dict) -> dict:
+    """The env's simulation state for a checkpoint: its MuJoCo physics (a numpy array) as a
+    tensor of the same dtype and bits, so that the file holds no numpy object."""
+    return {**state, "phys": torch.from_numpy(state["phys"])}
+
+
+def simulation_state_from_plain(state: dict) -> dict:
+    """What :meth:`LeggedEnv.load_simulation_state` takes, from
+    :func:`simulation_state_to_plain`'s form."""
+    return {**state, "phys": state["phys"].numpy()}
 
 
 def save_policy(path: pathlib.Path, actor: torch.nn.Module, obs_dim: int, default_pose: tuple,

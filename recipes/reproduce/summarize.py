@@ -47,6 +47,11 @@ PAPER = {
                  "dkac": (0.1699, 56.401, 24.224), "dkuc": (0.1503, 35.795, 52.230),
                  "nndm": (0.0905, 94.160, 30.078)},
 }
+# Ours' root errors in Tables 6-12: E_RPE, E_ROE (a robot that stays up tracks its root)
+PAPER_ROOT = {"flat-anymal-d": (0.1645, 0.0411), "flat-a1": (0.0791, 0.0218),
+              "flat-go2": (0.1026, 0.0376), "rough-go2": (0.0838, 0.1045),
+              "flat-h1": (0.0515, 0.0254), "flat-g1": (0.0746, 0.0403),
+              "rough-g1": (0.1684, 0.1161)}
 METHODS = {m: LABELS[m] for m in ("incremental", "dkrl", "dkuc", "dkac", "nndm")}
 # Table 2 (average of Flat-Go2 and Flat-G1): T_sur
 PAPER_TABLE2 = {"incremental_all": 187.8470, "no_dim_increment": 101.1310,
@@ -78,11 +83,10 @@ def targets(suite: str, runs: dict[int, dict]) -> list[str]:
         return []
     mean = {m: statistics.mean(x["T_sur"] for x in v.values()) for m, v in plain.items()}
     ours, goal = mean["incremental"], paper["incremental"][2]
-    verdict = ("met" if ours >= goal - WITHIN else
-               f"not met, {goal - WITHIN - ours:.1f} steps short of {goal - WITHIN:.1f}")
+    mine = list(plain["incremental"].values())
     md = ["", f"## Targets (plain protocol, mean over seeds {', '.join(map(str, sorted(runs)))})",
-          "", f"- Ours within {WITHIN:.0f} steps of the paper's T_sur or above: {ours:.1f} "
-          f"against {goal:.1f}: **{verdict}**."]
+          ""]
+    md += survival_target(mine, goal, PAPER_ROOT.get(suite))
     order = sorted(plain, key=lambda m: -paper[m][2])
     shown = lambda ms, v: " > ".join(f"{METHODS[m]} {v[m]:.1f}" for m in ms)
     md.append(f"- The paper's order (Table {TABLES.get(suite, '?')}): "
@@ -100,6 +104,35 @@ def targets(suite: str, runs: dict[int, dict]) -> list[str]:
                   f"(paper {paper[a][2]:.1f} > {paper[b][2]:.1f}), in {len(flipped)} of "
                   f"{len(seeds)} seeds, intervals apart in {len(apart)}.")
     return md
+
+
+def survival_target(ours: list[dict], goal: float, root: tuple[float, float] | None
+                    ) -> list[str]:
+    """The target lines of Ours' plain held-out metrics (one dict a seed): within ``WITHIN``
+    steps of the paper's T_sur ``goal``, by the paper's T_sur and by the survival counting
+    falls alike (a robot on the ground has not survived); beside them the fall share and
+    the root errors against the paper's (E_RPE, E_ROE)."""
+    t_sur = statistics.mean(m["T_sur"] for m in ours)
+    falls = [m for m in ours if "T_sur_or_fall" in m]
+    bar = goal - WITHIN
+    short = lambda v: "met" if v >= bar else f"not met, {bar - v:.1f} steps short of {bar:.1f}"
+    lines = [f"- Ours within {WITHIN:.0f} steps of the paper's T_sur or above: {t_sur:.1f} "
+             f"against {goal:.1f}: {short(t_sur)} by the paper's T_sur"]
+    if not falls:
+        lines[0] += " (these metrics predate the fall metrics: **not judged**)."
+        return lines
+    with_falls = statistics.mean(m["T_sur_or_fall"] for m in falls)
+    both = t_sur >= bar and with_falls >= bar
+    lines[0] += (f"; {with_falls:.1f} counting falls: {short(with_falls)}; target "
+                 f"**{'met' if both else 'not met'}** (both must meet it).")
+    fell = statistics.mean(m["fall_share"] for m in falls)
+    lines.append(f"- Ours' robots that fell: {fell:.0%}" + (
+        f" [{falls[0]['fall_share_ci'][0]:.0%}, {falls[0]['fall_share_ci'][1]:.0%}]"
+        if len(falls) == 1 and "fall_share_ci" in falls[0] else "") + (
+        f"; root errors E_RPE {statistics.mean(m['E_RPE'] for m in ours):.4f} "
+        f"(paper {root[0]:.4f}), E_ROE {statistics.mean(m['E_ROE'] for m in ours):.4f} "
+        f"(paper {root[1]:.4f})." if root else "."))
+    return lines
 
 
 def summarize(folder: pathlib.Path) -> str:
@@ -178,31 +211,41 @@ def falls_table(suites: dict[str, list[dict]]) -> list[str]:
                          for r in runs for m in r["rows"].values())}
     if not with_falls:
         return []
-    header = ["row", *[f"{s} fell / T_sur_or_fall" for s in with_falls]]
+    header = ["row", *[f"{s} fell / T_sur_or_fall" for s in with_falls],
+              "average T_sur_or_fall (paper's T_sur)"]
     lines = []
     for method, label in {**METHODS, **REFERENCE_ROWS}.items():
-        cells = []
-        for runs in with_falls.values():
+        cells, means, paper = [], [], []
+        for suite, runs in with_falls.items():
             plain = [r["rows"][method]["tracking"]["0.0"] for r in runs
                      if method in r["rows"] and "T_sur_or_fall" in
                      r["rows"][method]["tracking"].get("0.0", {})]
             if not plain:
                 cells.append("")
-            elif len(plain) == 1:
+                continue
+            t = [m["T_sur_or_fall"] for m in plain]
+            means.append(statistics.mean(t))
+            if method in PAPER.get(suite, {}):
+                paper.append(PAPER[suite][method][2])
+            if len(plain) == 1:
                 cells.append(" / ".join(fall_cells(plain[0])))
             else:
                 fell = [m["fall_share"] for m in plain]
-                t = [m["T_sur_or_fall"] for m in plain]
                 cells.append(f"{statistics.mean(fell):.0%} / {statistics.mean(t):.1f} ± "
                              f"{statistics.stdev(t):.1f}")
         if any(cells):
-            lines.append([label, *cells])
+            over = "" if len(means) == len(with_falls) else \
+                f" over {len(means)} of {len(with_falls)} suites"
+            lines.append([label, *cells, f"{statistics.mean(means):.1f}" + (
+                f" ({statistics.mean(paper):.1f})" if paper else "") + over])
     return ["", "## Falls beside T_sur (not the paper's)", "",
             "The paper's T_sur ends a run on the joint criterion alone (E_JrPE > eps_fail), so a "
             "robot on the ground whose joints follow their targets keeps counting. Here: the "
             "share of robots that fell (base below the spec's fall height or tilted past 60 "
-            "degrees) and survival counting those falls too (`T_sur_or_fall`), plain protocol, "
-            "held-out references.", "",
+            "degrees; 95 % Wilson interval with one seed) and survival counting those falls too "
+            "(`T_sur_or_fall`, with its bootstrap interval), plain protocol, held-out "
+            "references; the last column averages it over the suites, beside the paper's "
+            "T_sur of the same suites (the paper counts no falls).", "",
             "| " + " | ".join(header) + " |", "|" + "---|" * len(header),
             *["| " + " | ".join(line) + " |" for line in lines]]
 
