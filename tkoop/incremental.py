@@ -56,13 +56,20 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torch import nn
 
 from tkoop.atomic import write_json_atomic
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.options import SELECTION_SCORES
-from tkoop.rl.checkpoint import fault_point, load_checkpoint, save_checkpoint
+from tkoop.rl.checkpoint import (
+    fault_point,
+    load_checkpoint,
+    save_checkpoint,
+    tensordict_from_plain,
+    tensordict_to_plain,
+)
 
 
 @dataclass
@@ -300,12 +307,12 @@ class IncrementalLearner:
         return record
 
     def _tracking(self, j: int, model: nn.Module) -> dict:
-        from tkoop.rl.checkpoint import tensordict_from_plain, tensordict_to_plain
-
         path = self.dir / "tracking" / f"T{j}.pt"
         if path.is_file():  # the data [N, T] are stored as plain tensors (no pickled class)
             cached = load_checkpoint(path)
-            return {**cached, "data": tensordict_from_plain(cached["data"])}
+            data = cached["data"]  # a cache written before that holds the TensorDict itself
+            return {**cached, "data": data if isinstance(data, TensorDictBase)
+                    else tensordict_from_plain(data)}
         out = self._track(model)
         fault_point("track", j)
         out = {"metrics": out["metrics"], "data": out["data"], "valid": out["valid"]}

@@ -82,7 +82,7 @@ def targets(suite: str, runs: dict[int, dict]) -> list[str]:
     if "incremental" not in plain:
         return []
     mean = {m: statistics.mean(x["T_sur"] for x in v.values()) for m, v in plain.items()}
-    ours, goal = mean["incremental"], paper["incremental"][2]
+    goal = paper["incremental"][2]
     mine = list(plain["incremental"].values())
     md = ["", f"## Targets (plain protocol, mean over seeds {', '.join(map(str, sorted(runs)))})",
           ""]
