@@ -128,31 +128,6 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     assert "stage_seconds" in metrics and "clip" in metrics["stage_seconds"]
     logs = list((tmp_path / "runs" / "incremental" / "logs").rglob("*.csv"))
     assert logs, "the CSV log of the incremental run is missing"
-    # scripts/dkrl_clusters.py on this run: its unchanged cluster rule (the reproduction's)
-    # gives the table's DKRL T_sur, and the held rule is a second, full-length row
-    probe = lambda *extra: subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "dkrl_clusters.py"), str(tmp_path),
-         f"datasets.out_dir={data_dir}", *TINY, "protocols=[0.0,1.0]", *extra,
-         "--pushes", "0", "--threads", "1"],
-        cwd=ROOT, capture_output=True, text=True, timeout=900)
-    out = probe()
-    assert out.returncode == 0, out.stderr[-3000:]
-    probe_rows = [line.split(" | ") for line in
-                  (tmp_path / "dkrl_clusters.md").read_text().splitlines()
-                  if line.startswith("| plain |")]
-    assert [r[1] for r in probe_rows] == ["per step", "held"]
-    dkrl = rows["dkrl"]["tracking"]["0.0"]
-    ci = dkrl["T_sur_ci"]
-    assert probe_rows[0][2] == f"{dkrl['T_sur']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]"
-    assert probe_rows[0][3] == f"{dkrl['E_JrAE']:.1f}"
-    assert float(probe_rows[0][5]) >= 0  # switches per robot under the reproduction's rule
-    assert probe_rows[1][5:] == ["-", "-", "- |"]  # none under the held rule
-    # nothing is trained here: other settings, or a missing model, are refused first
-    out = probe("train.epochs=2")
-    assert out.returncode != 0 and "other settings (train.epochs" in out.stderr
-    (tmp_path / "runs" / "dkrl" / "models" / "T0.pt").unlink()
-    out = probe()
-    assert out.returncode != 0 and "lacks trained models (T0.pt)" in out.stderr
 
 
 def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -> None:
@@ -217,6 +192,11 @@ def test_wandb_offline_run_per_method_grouped_by_suite(tmp_path, data_dir) -> No
     assert b"eval_tracking/T_sur" in record
     debug = (runs[0].parent / "debug.log").read_text()
     assert "'suite': 'flat-go2'" in debug
+    # the tables' figures, falls included, in a run of the suite and seed
+    rows = list((tmp_path / "runs" / "rows" / "logs").rglob("offline-run-*"))
+    record = next(rows[0].glob("run-*.wandb")).read_bytes()
+    assert b"flat-go2-rows-seed0" in record
+    assert b"dkuc/plain/T_sur_or_fall" in record and b"dkuc/plain/fall_share_ci_low" in record
 
 
 def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:

@@ -65,6 +65,36 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
                "stage_seconds": stage_seconds, "calls": calls,
                "settings": result_settings(cfg), "rows": rows, "chains": chains}
     write_json_atomic(out / "metrics.json", metrics)
+    if cfg.wandb.enabled:
+        log_rows(cfg, out, rows)
+
+
+ROW_METRICS = ("T_sur", "T_sur_or_fall", "fall_share", "E_JrPE", "E_JrAE", "E_RPE", "E_ROE")
+
+
+def log_rows(cfg: DictConfig, out: pathlib.Path, rows: dict) -> None:
+    """The tables' figures in a wandb run of the suite and seed (``<suite>-rows-seed<k>``):
+    ``<row>/<protocol>/<metric>`` for the paper's T_sur and the survival counting falls, the
+    fall share with its Wilson interval, the joint and root errors, so that a comparison in
+    wandb shows whether the robots stayed up."""
+    import hydra
+    from reproduce_chains import loggers_for
+
+    runs = pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
+        else out / "runs"
+    flat = {}
+    for row, r in rows.items():
+        for protocol, m in r["tracking"].items():
+            name = "plain" if not float(protocol) else f"push{protocol}"
+            flat.update({f"{row}/{name}/{k}": float(m[k]) for k in ROW_METRICS if k in m})
+            if "fall_share_ci" in m:
+                low, high = m["fall_share_ci"]
+                flat.update({f"{row}/{name}/fall_share_ci_low": low,
+                             f"{row}/{name}/fall_share_ci_high": high})
+    for logger in loggers_for(cfg, runs / "rows", "rows"):
+        if type(logger).__name__ == "WandbLogger":
+            logger.log_metrics(flat, step=0)
+            logger.experiment.finish()
 
 
 def in_table_order(rows: dict) -> dict:

@@ -28,7 +28,7 @@ def code_version(root: pathlib.Path = pathlib.Path(__file__).resolve().parents[2
     """The code a call runs: ``{"commit": HEAD or None (not a git checkout), "code_dirty":
     uncommitted changes under tkoop/, recipes/ or scripts/}``, recorded on each row it
     writes so that a queue can rerun the rows older than a fix (``after=`` in
-    ``scripts/row_queue.sh``)."""
+    ``lab/queue/row_queue.sh``)."""
     def git(*args: str) -> str | None:
         try:
             out = subprocess.run(["git", "-C", str(root), *args], capture_output=True,

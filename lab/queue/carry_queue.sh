@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Carries the unfinished items of a row queue (scripts/row_queue.sh) to a later sitting: a
+# Carries the unfinished items of a row queue (lab/queue/row_queue.sh) to a later sitting: a
 # fresh checkout has no `runs/` (not committed), so an item longer than a sitting would start
 # again from nothing every time. For each out_dir of QUEUE_FILE with an item still missing
 # rows, this packs `<out_dir>/runs` (models, partial trainings, D_incre, records: the state a
@@ -8,7 +8,7 @@
 # committed; row_queue.sh unpacks it into an out_dir that has no `runs/` before the item
 # runs, and deletes it once every item of that out_dir is done.
 #
-#     bash scripts/carry_queue.sh [QUEUE_FILE]   # default: scripts/queues/flat-go2-cpu.txt
+#     bash lab/queue/carry_queue.sh [QUEUE_FILE]   # default: lab/queue/queues/flat-go2-cpu.txt
 #
 # Refused while an item of the queue runs (its lock is held): stop the queue first (kill its
 # process group, `kill -- -<pid>`; a stopped call loses at most one epoch). The datasets under
@@ -18,7 +18,7 @@
 # re-tracked from the saved models when needed: seeded, the same numbers) and each chain's
 # D_incre (`increments/`, 200 MB on Flat-Go2 after T(1): the resumed chain rebuilds it from
 # its saved models, tracking the increment references again, `IncrementalLearner.run`), and
-# the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, scripts/queue_rows.py).
+# the stale runs a rerun set aside (`runs/<chain>.before-<commit>`, lab/queue/queue_rows.py).
 # The rows' `runs/tracking/` is kept for the rows still to run: a protocol tracked there (its
 # `.partial.pt`) can be half an hour of a shooting MPC (NNDM on ANYmal-D: 10 s a step); the
 # caches of rows already in `metrics.json` are left out (a later call reads those rows from
@@ -46,7 +46,7 @@ done
 needed_rows() {  # "$1" out_dir: the rows still missing of every queue's items writing there,
   # comma-separated (fails when an item's rows cannot be read)
   local queue items
-  for queue in "$QUEUE" scripts/queues/*.txt; do
+  for queue in "$QUEUE" lab/queue/queues/*.txt; do
     items="$(queue_dir_items "$queue" "$1")" || return 1
     [ -z "$items" ] || cut -d' ' -f2 <<<"$items"
   done | paste -sd,
@@ -54,9 +54,8 @@ needed_rows() {  # "$1" out_dir: the rows still missing of every queue's items w
 slim_excludes() {  # "$1" out_dir, "$2" its needed rows: tar --exclude options for what a
   # resumed call rebuilds or no item reads
   python - "$1" "$2" <<'EOF'
-import json, pathlib, sys
-sys.path.insert(0, "recipes/reproduce")
-from reproduce_rows import CHAINS, ROWS
+import pathlib, sys
+from tkoop.experiment.rows import CHAINS, ROWS
 rows = {r for r in sys.argv[2].split(",") if r}
 needed = {ROWS[r].chain for r in rows} - {None}
 if any(CHAINS[c].method == "incremental" for c in needed):  # the ablations' shared T(0)

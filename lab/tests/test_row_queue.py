@@ -1,4 +1,4 @@
-"""scripts/row_queue.sh: which calls a queue makes, in which order, and what it skips."""
+"""lab/queue/row_queue.sh: which calls a queue makes, in which order, and what it skips."""
 
 from __future__ import annotations
 
@@ -11,14 +11,15 @@ import subprocess
 import sys
 import time
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+QUEUE_DIR = ROOT / "lab" / "queue"
 
 
 def _queue(tmp_path: pathlib.Path, lines: list[str]) -> subprocess.CompletedProcess:
     queue = tmp_path / "queue.txt"
     queue.write_text("# a comment\n\n" + "\n".join(lines) + "\n")
     env = {**os.environ, "TKOOP_QUEUE_DRY_RUN": "1"}
-    return subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(queue)], cwd=ROOT,
+    return subprocess.run(["bash", str(QUEUE_DIR / "row_queue.sh"), str(queue)], cwd=ROOT,
                           env=env, capture_output=True, text=True, timeout=300, check=False)
 
 
@@ -70,7 +71,7 @@ def test_the_queue_runs_only_missing_items_in_order_and_skips_locked_ones(tmp_pa
 
 
 def test_a_missing_queue_file_is_refused(tmp_path) -> None:
-    out = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(tmp_path / "none")],
+    out = subprocess.run(["bash", str(QUEUE_DIR / "row_queue.sh"), str(tmp_path / "none")],
                          cwd=ROOT, capture_output=True, text=True, timeout=60, check=False)
     assert out.returncode == 2 and "no queue file" in out.stderr
 
@@ -83,11 +84,10 @@ def test_every_committed_queue_file_names_known_configs_rows_and_folders() -> No
 
     import yaml
 
-    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-    from reproduce_rows import ROWS
+    from tkoop.experiment.rows import ROWS
 
     configs = ROOT / "recipes" / "reproduce" / "config"
-    files = sorted((ROOT / "scripts" / "queues").glob("*.txt"))
+    files = sorted((QUEUE_DIR / "queues").glob("*.txt"))
     assert files, "no queue files committed"
     items = 0
     for path in files:
@@ -152,7 +152,7 @@ def test_an_unfinished_item_carries_its_runs_to_a_fresh_checkout_and_drops_them_
                      f"0 {out} replay,ppo {tag}\n")
 
     def script(name: str) -> subprocess.CompletedProcess:
-        return subprocess.run(["bash", str(ROOT / "scripts" / name), str(queue)], cwd=ROOT,
+        return subprocess.run(["bash", str(QUEUE_DIR / name), str(queue)], cwd=ROOT,
                               env=env, capture_output=True, text=True, timeout=300,
                               check=False)
 
@@ -248,7 +248,7 @@ def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_asi
 
     def rows_missing(rows: str, after: str | None) -> subprocess.CompletedProcess:
         return subprocess.run(
-            [sys.executable, str(ROOT / "scripts" / "queue_rows.py"), "missing", str(out), rows,
+            [sys.executable, str(QUEUE_DIR / "queue_rows.py"), "missing", str(out), rows,
              *(["--after", after] if after else [])], env=env, capture_output=True,
             text=True, check=False)
 
@@ -263,7 +263,7 @@ def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_asi
     assert unknown.returncode != 0 and "git cannot compare" in unknown.stderr
     queue = tmp_path / "queue.txt"
     queue.write_text(f"3 {out} dkuc {tmp_path.name} after={fix}\n")
-    carry = subprocess.run(["bash", str(ROOT / "scripts/carry_queue.sh"), str(queue)], cwd=ROOT,
+    carry = subprocess.run(["bash", str(QUEUE_DIR / "carry_queue.sh"), str(queue)], cwd=ROOT,
                            env={**env, "TKOOP_QUEUE_CARRY_DIR": str(tmp_path / "carried")},
                            capture_output=True, text=True, timeout=300, check=False)
     assert carry.returncode == 4 and "cannot read" in carry.stderr  # not "nothing to carry"
@@ -275,13 +275,13 @@ def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_asi
     lock_dir = ROOT / "runs" / "queue"
     name = f"{tag}-3-dkrl-after-{fix}"
     try:
-        first = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(queue)],
+        first = subprocess.run(["bash", str(QUEUE_DIR / "row_queue.sh"), str(queue)],
                                cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
                                check=False)
         call = (lock_dir / f"{name}.log").read_text()
         (runs / "dkrl" / "models").mkdir(parents=True, exist_ok=True)  # the rerun's first
         (runs / "dkrl" / "models" / "T0.partial.pt").write_bytes(b"the rerun's epochs")
-        again = subprocess.run(["bash", str(ROOT / "scripts/row_queue.sh"), str(queue)],
+        again = subprocess.run(["bash", str(QUEUE_DIR / "row_queue.sh"), str(queue)],
                                cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
                                check=False)
     finally:
@@ -304,19 +304,6 @@ def test_an_after_item_reruns_rows_older_than_its_commit_and_sets_their_runs_asi
     assert "set aside" not in again.stdout
 
 
-def test_a_reproduction_records_the_commit_it_runs_and_whether_its_code_is_dirty(
-        tmp_path) -> None:
-    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-    from reproduce_settings import code_version
-
-    assert code_version(tmp_path) == {"commit": None, "code_dirty": None}  # not a checkout
-    (sha,) = _history(tmp_path / "repo", 1)
-    assert code_version(tmp_path / "repo") == {"commit": sha, "code_dirty": False}
-    (tmp_path / "repo" / "tkoop").mkdir()
-    (tmp_path / "repo" / "tkoop" / "x.py").write_text("")  # untracked code counts
-    assert code_version(tmp_path / "repo") == {"commit": sha, "code_dirty": True}
-
-
 def test_setting_algorithm_1_aside_takes_its_tuned_caches_and_refuses_lone_ablations(
         tmp_path) -> None:
     (old, fix) = _history(tmp_path / "repo", 2)
@@ -332,7 +319,7 @@ def test_setting_algorithm_1_aside_takes_its_tuned_caches_and_refuses_lone_ablat
     (out / "metrics.json").write_text(json.dumps({"rows": {"incremental": {"commit": old}}}))
 
     def set_aside(rows: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, str(ROOT / "scripts" / "queue_rows.py"),
+        return subprocess.run([sys.executable, str(QUEUE_DIR / "queue_rows.py"),
                                "set-aside", str(out), rows, "--after", fix], env=env,
                               capture_output=True, text=True, check=False)
 
@@ -348,19 +335,3 @@ def test_setting_algorithm_1_aside_takes_its_tuned_caches_and_refuses_lone_ablat
     assert (runs / f"no_dim_increment.before-{fix}" / "tracking" /
             "no_dim_increment-T1.pt").is_file()
     assert (runs / "tracking" / "replay.pt").is_file()  # a reference row's cache stays
-
-
-def test_a_chain_is_stamped_with_the_code_that_started_it(tmp_path) -> None:
-    """A row's commit is its chain's (``runs/<chain>/code.json``): a chain resumed from a run
-    made before runs recorded their code stays unknown, whatever code resumes it."""
-    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-    from reproduce_settings import CODE_VERSION, UNKNOWN_CODE, chain_code, stamp_new_chain
-
-    fresh, old, ablation = (tmp_path / n for n in ("dkrl", "dkuc", "no_dim_increment"))
-    stamp_new_chain(fresh)
-    assert chain_code(fresh) == CODE_VERSION
-    (old / "models").mkdir(parents=True)  # an older run, resumed
-    stamp_new_chain(old)
-    assert chain_code(old) == UNKNOWN_CODE and not (old / "code.json").exists()
-    stamp_new_chain(ablation, source=old)  # starts from another chain's T(0)
-    assert chain_code(ablation) == UNKNOWN_CODE and (ablation / "code.json").is_file()

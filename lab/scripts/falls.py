@@ -1,6 +1,6 @@
 """Falls that the paper's T_sur does not count, per row, on a reproduction's held-out refs.
 
-    python scripts/falls.py results/flat-go2/cpu/seed0 --pushes 0 2
+    python lab/scripts/falls.py results/flat-go2/cpu/seed0 --pushes 0 2
 
 T_sur ends at the first step whose mean joint error exceeds eps_fail; a robot lying on its
 back whose joints still follow their PD targets keeps "surviving". This tracks the
@@ -18,7 +18,7 @@ import sys
 
 import torch
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
 from reproduce_chains import (  # noqa: E402
     finished_run_parser,
@@ -54,7 +54,7 @@ def main() -> None:
                          f"{m['T_sur_or_fall']:.1f} [{fci[0]:.1f}, {fci[1]:.1f}] |")
             print(lines[-1], flush=True)
     text = (f"Falls on {suite.eval_refs.shape[0]} held-out references of {run} "
-            f"(`python scripts/falls.py {args.run}`). Fell: base below "
+            f"(`python lab/scripts/falls.py {args.run}`). Fell: base below "
             f"{suite.robot} fall height or tilted > 60 deg at some step of the 200.\n\n"
             + "\n".join(lines) + "\n")
     (run / args.out).write_text(text)

@@ -1,6 +1,6 @@
 """One-step prediction error per state dimension, beside the persistence predictor x+ = x.
 
-    python scripts/epre_per_dim.py results/flat-go2/cpu/seed0/runs/incremental/models/T0.pt
+    python lab/scripts/epre_per_dim.py results/flat-go2/cpu/seed0/runs/incremental/models/T0.pt
 
 E_pre(1) averages 35 dimensions; this splits it, in the units of D(0)'s normalisation (the
 units of E_pre(k) in the reproduction), on held-out D(0) trajectories (the split of

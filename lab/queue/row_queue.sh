@@ -2,7 +2,7 @@
 # Adds the rows still missing from a CPU-scale reproduction, one call per queue item, in the
 # fixed order of QUEUE_FILE (written before any of its results were read), across sittings.
 #
-#     bash scripts/row_queue.sh [QUEUE_FILE]     # default: scripts/queues/flat-go2-cpu.txt
+#     bash lab/queue/row_queue.sh [QUEUE_FILE]     # default: lab/queue/queues/flat-go2-cpu.txt
 #
 # Each line of the queue file: `<seed> <out_dir> <row>[,<row>...] [<config>] [after=<commit>]`,
 # `<config>` a reproduction config (`recipes/reproduce/config/`, default flat-go2); the
@@ -10,7 +10,7 @@
 # when every one of its rows is in `<out_dir>/metrics.json`; with `after=<commit>`, when each
 # was also written by code that contains <commit> (the `commit` a reproduction records on
 # each row): a rerun after a fix, whose stale runs are first set aside
-# (`scripts/queue_rows.py set-aside`: the old models are not resumed). A running item holds
+# (`lab/queue/queue_rows.py set-aside`: the old models are not resumed). A running item holds
 # a lock (`runs/queue/[<config>-]<seed>-<rows>[-after-<commit>].lock`), so a second copy of
 # this script on the other
 # core takes the next free item and the two never run the same call. A call stopped midway
@@ -18,7 +18,7 @@
 # sitting"). One thread per call (two copies fill two cores); logs beside the locks
 # (`runs/queue/[<config>-]<seed>-<rows>.log`).
 # An item longer than a sitting carries to the next one: stop the queue, then
-# `bash scripts/carry_queue.sh QUEUE_FILE` packs each unfinished out_dir's runs/ into
+# `bash lab/queue/carry_queue.sh QUEUE_FILE` packs each unfinished out_dir's runs/ into
 # checkpoints/queue/ (commit it); this script unpacks it into an out_dir without runs/
 # before the item runs, and removes it once every item of that out_dir is done.
 # TKOOP_QUEUE_DRY_RUN=1: write each call to its log instead of running it.
@@ -42,7 +42,7 @@ drop_carried() {  # removes out_dir "$1"'s carried runs/ once every item writing
   local carried queue names
   carried="$(queue_carry_file "$1")"
   [ -f "$carried" ] || return 0
-  for queue in "$QUEUE" scripts/queues/*.txt; do
+  for queue in "$QUEUE" lab/queue/queues/*.txt; do
     names="$(queue_item_names "$queue" "$1")" || return 0  # unreadable: keep it
     [ -z "$names" ] || return 0
   done
@@ -72,7 +72,7 @@ while read -r seed out rows config after; do
     ) 8>"runs/queue/$(basename "$carried").lock" || exit 1
   fi
   if [ -n "$after" ]; then  # a rerun: its stale models and caches moved aside, not resumed
-    python scripts/queue_rows.py set-aside "$out" "$rows" --after "$after" || exit 4
+    python lab/queue/queue_rows.py set-aside "$out" "$rows" --after "$after" || exit 4
   fi
   read -r learned reference <<<"$(row_args "$rows")"
   ${TKOOP_QUEUE_DRY_RUN:+echo} python recipes/reproduce/reproduce.py \

@@ -1,7 +1,7 @@
 """Which part of R-hat's start noise topples a humanoid (docs/diagnosis/humanoid-mpc.md).
 
-    python scripts/diagnose_humanoid_falls.py --config flat-g1 --controller ppo --robots 512
-    python scripts/diagnose_humanoid_falls.py --config flat-g1 \\
+    python lab/scripts/diagnose_humanoid_falls.py --config flat-g1 --controller ppo --robots 512
+    python lab/scripts/diagnose_humanoid_falls.py --config flat-g1 \\
         --controller results/flat-g1/cpu/seed0/runs/incremental/models/T1.pt
 
 Tracks the first ``--robots`` increment windows of a reproduction's suite (plain protocol,
@@ -25,7 +25,7 @@ import sys
 
 import torch
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
 from reproduce_chains import load_reproduce_config, runner_for, suite_of  # noqa: E402
 

@@ -1,8 +1,8 @@
-"""Which rows of a row-queue item (scripts/row_queue.sh) are still to run, and, for an item
+"""Which rows of a row-queue item (lab/queue/row_queue.sh) are still to run, and, for an item
 that reruns rows made before a code change (``after=<commit>``), setting the stale runs aside.
 
-    python scripts/queue_rows.py missing OUT_DIR ROWS [--after COMMIT]
-    python scripts/queue_rows.py set-aside OUT_DIR ROWS --after COMMIT
+    python lab/queue/queue_rows.py missing OUT_DIR ROWS [--after COMMIT]
+    python lab/queue/queue_rows.py set-aside OUT_DIR ROWS --after COMMIT
 
 ``missing`` prints the comma-separated rows of ROWS not yet in ``OUT_DIR/metrics.json``;
 with ``--after``, a row also counts as missing when it was written by code older than
@@ -29,11 +29,10 @@ import pathlib
 import re
 import shutil
 import subprocess
-import sys
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from tkoop.experiment.rows import ROWS  # noqa: E402
+from tkoop.experiment.rows import ROWS
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 # the repository whose history orders the commits (another one in the tests)
 REPO = pathlib.Path(os.environ.get("TKOOP_QUEUE_REPO", ROOT))

@@ -1,6 +1,6 @@
 """DKRL's local operators in closed loop: one controller-side change, the same trained model.
 
-    python scripts/dkrl_clusters.py results/flat-go2/cpu/seed0 --pushes 0 1 --threads 1
+    python lab/scripts/dkrl_clusters.py results/flat-go2/cpu/seed0 --pushes 0 1 --threads 1
 
 DKRL predicts as well as Ours' T(0) (same lift, loss, data and epochs; K = 5 GMM operators
 instead of one) yet tracks worse. This tracks the held-out references with the DKRL row's
@@ -26,7 +26,7 @@ import sys
 
 import torch
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
 from reproduce_chains import finished_run_parser, load_finished_run  # noqa: E402
 from reproduce_tracking import row_tracker  # noqa: E402
@@ -115,8 +115,8 @@ def main() -> None:
     finally:
         del model.cluster
     text = (f"DKRL's cluster rule in closed loop on {suite.eval_refs.shape[0]} held-out "
-            f"references of {args.run} (`python scripts/dkrl_clusters.py {args.run}`); the model "
-            f"is the reproduction's DKRL T(0), only the rule that picks its operator "
+            f"references of {args.run} (`python lab/scripts/dkrl_clusters.py {args.run}`); the "
+            f"model is the reproduction's DKRL T(0), only the rule that picks its operator "
             f"changes. Solves and switches: the steps before each robot's failure.\n\n"
             + "\n".join(lines) + "\n")
     (run / args.out).write_text(text)

@@ -1,11 +1,11 @@
-# The items of a row-queue file (scripts/row_queue.sh), shared by row_queue.sh and
+# The items of a row-queue file (lab/queue/row_queue.sh), shared by row_queue.sh and
 # carry_queue.sh. Each line of a queue file:
 # `<seed> <out_dir> <row>[,<row>...] [<config>] [after=<commit>]`; `#` comments.
 
 queue_open() {  # "$1" the queue file (default flat-go2-cpu.txt): cd to the repository root,
   # set QUEUE (exit 2 if it is missing), install/activate the environment, make runs/queue
-  cd "$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)" || exit 1
-  QUEUE="${1:-scripts/queues/flat-go2-cpu.txt}"
+  cd "$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)" || exit 1
+  QUEUE="${1:-lab/queue/queues/flat-go2-cpu.txt}"
   [ -f "$QUEUE" ] || { echo "no queue file $QUEUE" >&2; exit 2; }
   source scripts/setup_env.sh
   set +e  # setup_env.sh sets -e; the callers read each call's exit status themselves
@@ -14,7 +14,7 @@ queue_open() {  # "$1" the queue file (default flat-go2-cpu.txt): cd to the repo
 
 missing() {  # prints the rows of "$2" (comma-separated) not yet in "$1"/metrics.json, or,
   # with "$3" a commit (an item's after=), written by code older than it
-  python scripts/queue_rows.py missing "$1" "$2" ${3:+--after "$3"}
+  python lab/queue/queue_rows.py missing "$1" "$2" ${3:+--after "$3"}
 }
 
 queue_options() {  # "$1" "$2": the columns after an item's rows -> ITEM_CONFIG, ITEM_AFTER

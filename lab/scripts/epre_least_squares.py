@@ -1,7 +1,7 @@
 """Is the trained (A, B) the best linear map for its own lift? E_pre(k) of a Koopman model
 beside the same lift g with (A, B) refit by least squares on its training data.
 
-    python scripts/epre_least_squares.py \
+    python lab/scripts/epre_least_squares.py \
         results/flat-go2/cpu/seed1/runs/incremental/models/T0.pt --seed 1
 
 Refits (EDMD on the frozen lift, :mod:`tkoop.models.least_squares`): [A B] = argmin

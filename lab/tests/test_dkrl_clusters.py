@@ -1,10 +1,14 @@
-"""scripts/dkrl_clusters.py: the cluster recorder sees one call per MPC step, its switch count
-matches a hand count, and the held rule makes the MPC use the first state's operator."""
+"""lab/scripts/dkrl_clusters.py: the cluster recorder sees one call per MPC step, its switch
+count matches a hand count, the held rule makes the MPC use the first state's operator, and on
+a finished run the reproduction's rule gives its DKRL row."""
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import pathlib
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -13,9 +17,9 @@ from tkoop.control.policy import KoopmanMPCPolicy
 from tkoop.errors import TkoopConfigError
 from tkoop.models import LocalKoopmanModel
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("dkrl_clusters",
-                                               ROOT / "scripts" / "dkrl_clusters.py")
+                                               ROOT / "lab" / "scripts" / "dkrl_clusters.py")
 dkrl_clusters = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(dkrl_clusters)
 
@@ -80,3 +84,47 @@ def test_recorder_counts_switches_and_holds_the_first_cluster() -> None:
 def test_a_folder_without_a_finished_run_is_refused(tmp_path) -> None:
     with pytest.raises(TkoopConfigError, match="no metrics.json: pass a reproduction's"):
         dkrl_clusters.load_finished_run(tmp_path, "flat-go2")
+
+
+# a reproduction at tiny scale (tests/test_reproduce.py's counts) with the DKRL row alone
+TINY = ['datasets.overrides=["initial.num_trajectories=64","initial.num_envs=64",'
+        '"initial.length=40","references.num_trajectories=12","references.num_envs=12",'
+        '"references.length=120"]',
+        "eval_references=4", "increment_offsets=[0,20]", "algorithm.max_iterations=2",
+        "algorithm.latent_increment=10", "train.epochs=1", "model.latent_dim=40",
+        "model.hidden=32", "model.nndm_hidden=32", "tracking.steps=60", "progress=false",
+        "threads=1", "clip.enabled=false", "protocols=[0.0,1.0]"]
+
+
+def test_on_a_finished_run_the_reproductions_rule_gives_its_dkrl_row(tmp_path) -> None:
+    """The script on a finished reproduction: its unchanged cluster rule (the reproduction's)
+    gives the table's DKRL T_sur, and the held rule is a second, full-length row; nothing is
+    trained, so other settings, or a missing model, are refused first."""
+    data, out_dir = tmp_path / "data", tmp_path / "run"
+    run = subprocess.run(
+        [sys.executable, str(ROOT / "recipes/reproduce/reproduce.py"), f"out_dir={out_dir}",
+         f"datasets.out_dir={data}", f"hydra.run.dir={out_dir}/hydra", *TINY, "rows=[dkrl]",
+         "reference_rows=[]"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stderr[-3000:]
+    rows = json.loads((out_dir / "metrics.json").read_text())["rows"]
+    probe = lambda *extra: subprocess.run(
+        [sys.executable, str(ROOT / "lab" / "scripts" / "dkrl_clusters.py"), str(out_dir),
+         f"datasets.out_dir={data}", *TINY, *extra, "--pushes", "0", "--threads", "1"],
+        cwd=ROOT, capture_output=True, text=True, timeout=900)
+    out = probe()
+    assert out.returncode == 0, out.stderr[-3000:]
+    probe_rows = [line.split(" | ") for line in
+                  (out_dir / "dkrl_clusters.md").read_text().splitlines()
+                  if line.startswith("| plain |")]
+    assert [r[1] for r in probe_rows] == ["per step", "held"]
+    dkrl = rows["dkrl"]["tracking"]["0.0"]
+    ci = dkrl["T_sur_ci"]
+    assert probe_rows[0][2] == f"{dkrl['T_sur']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]"
+    assert probe_rows[0][3] == f"{dkrl['E_JrAE']:.1f}"
+    assert float(probe_rows[0][5]) >= 0  # switches per robot under the reproduction's rule
+    assert probe_rows[1][5:] == ["-", "-", "- |"]  # none under the held rule
+    out = probe("train.epochs=2")
+    assert out.returncode != 0 and "other settings (train.epochs" in out.stderr
+    (out_dir / "runs" / "dkrl" / "models" / "T0.pt").unlink()
+    out = probe()
+    assert out.returncode != 0 and "lacks trained models (T0.pt)" in out.stderr

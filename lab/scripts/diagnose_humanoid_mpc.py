@@ -1,6 +1,6 @@
 """The two measurements of docs/diagnosis/humanoid-mpc.md on a trained Koopman model.
 
-    python scripts/diagnose_humanoid_mpc.py \\
+    python lab/scripts/diagnose_humanoid_mpc.py \\
         --model results/flat-g1/cpu/seed0/runs/incremental/models/T0.pt \\
         --data data/flat-g1/cpu --robots 128
 
