@@ -214,6 +214,16 @@ def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
     more_rows = _run(tmp_path, data_dir, "rows=[nndm,dkuc]", "reference_rows=[]",
                      "protocols=[0.0]")
     assert more_rows.returncode == 0, more_rows.stderr[-2000:]
+    # a finished run whose model file is corrupt, where a call must read it (its row's
+    # tracking cache gone): refused by name, every other file kept
+    model = tmp_path / "runs" / "nndm" / "models" / "T0.pt"
+    model.write_bytes(model.read_bytes()[:1000])
+    (tmp_path / "runs" / "tracking" / "nndm-T0.pt").unlink()
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and
+              "hydra" not in p.parts and "logs" not in p.parts}
+    corrupt = _run(tmp_path, data_dir, *small)
+    assert corrupt.returncode != 0 and f"checkpoint {model} is corrupt" in corrupt.stderr
+    assert {p: p.read_bytes() for p in before} == before
 
 
 @pytest.mark.parametrize("normalization", ["initial", "current"])

@@ -36,8 +36,7 @@ from tkoop.models import (
     LocalKoopmanModel,
 )
 from tkoop.objectives import DeltaMSELoss, KoopmanKStepLoss, ShiMengKStepLoss
-
-METHODS = ("incremental", "dkrl", "dkac", "dkuc", "nndm")
+from tkoop.options import METHODS
 
 
 @dataclass

@@ -27,36 +27,108 @@ Resumable: each finished row is saved in ``out_dir/rows/<name>.json`` and skippe
 
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import sys
 import time
+from typing import TYPE_CHECKING
 
 import hydra
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
-from reproduce_chains import (  # noqa: E402
-    chain_learner,
-    load_reproduce_config,
-    runner_for,
-    suite_of,
-)
+from tkoop.errors import TkoopConfigError
+from tkoop.experiment import DiagnoseConfig, ReproduceConfig, check_config
+from tkoop.experiment.recipe_configs import missing_input
+from tkoop.experiment.rows import CHAINS
 
-from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic  # noqa: E402
-from tkoop.errors import TkoopConfigError  # noqa: E402
-from tkoop.experiment.rows import CHAINS  # noqa: E402
-from tkoop.methods import load_model, model_payload  # noqa: E402
-from tkoop.metrics import kstep_prediction_error  # noqa: E402
-from tkoop.models.least_squares import (  # noqa: E402
-    refit_linear_operators,
-    sample_transitions,
-)
-from tkoop.reporting import fall_cells  # noqa: E402
-from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
-from tkoop.tracking import ppo_controller, replay_controller  # noqa: E402
+if TYPE_CHECKING:
+    import torch
+
+REPRODUCE = pathlib.Path(__file__).resolve().parents[1] / "reproduce"
+sys.path.insert(0, str(REPRODUCE))  # the reproduction's modules, imported where used
+
+
+def reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
+    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
+    read with OmegaConf alone (``reproduce_chains.load_reproduce_config`` without its heavy
+    imports)."""
+    raw = OmegaConf.load(REPRODUCE / "config" / f"{name}.yaml")
+    parts = [reproduce_config(d) for d in raw.pop("defaults", []) if d != "_self_"]
+    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
+    cfg.pop("hydra", None)
+    return cfg
+
+
+def row_config(base: DictConfig, row: DictConfig) -> DictConfig:
+    """``base`` with a row's dotted ``overrides``."""
+    return OmegaConf.merge(base, OmegaConf.from_dotlist(
+        [f"{k}={v}" for k, v in (row.get("overrides") or {}).items()]))
+
+
+def check_inputs(cfg: DictConfig) -> None:
+    """Everything about ``cfg`` that can be checked before any work: its schema
+    (:class:`tkoop.experiment.DiagnoseConfig`), the reproduction's config with
+    ``reproduce_overrides`` and with each row's ``overrides`` (against
+    :class:`tkoop.experiment.ReproduceConfig`), the reproduction's datasets, and for each
+    row still to compute its model file (read, ``weights_only=True``), its chain's state
+    (``retrain``: the iteration must exist) or the walking policy (``controller: ppo``)."""
+    check_config(cfg, DiagnoseConfig)
+    if not (REPRODUCE / "config" / f"{cfg.reproduce_config}.yaml").is_file():
+        raise missing_input("reproduce_config", cfg.reproduce_config,
+                            REPRODUCE / "config" / f"{cfg.reproduce_config}.yaml",
+                            "reproduction config", "name one of recipes/reproduce/config/")
+    base = reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
+    try:
+        check_config(base, ReproduceConfig)
+    except TkoopConfigError as error:
+        raise TkoopConfigError(f"reproduce_config = {cfg.reproduce_config} with "
+                               f"reproduce_overrides = {list(cfg.reproduce_overrides)}: "
+                               f"{error}") from None
+    for name, row in cfg.rows.items():
+        try:
+            check_config(row_config(base, row), ReproduceConfig)
+        except TkoopConfigError as error:
+            raise TkoopConfigError(f"rows.{name}.overrides: {error}") from None
+    absolute = lambda value: pathlib.Path(hydra.utils.to_absolute_path(value))
+    data = absolute(base.datasets.out_dir)
+    for kind in ("initial", "references"):
+        if not (data / kind / "metadata.json").is_file():
+            raise missing_input(f"datasets.out_dir of reproduce_config {cfg.reproduce_config}",
+                                base.datasets.out_dir, data / kind, "dataset (metadata.json)",
+                                "run the reproduction first (it builds them)")
+    runs, out = absolute(base.out_dir) / "runs", absolute(cfg.out_dir)
+    names = list(cfg.only) if cfg.get("only") else list(cfg.rows)
+    hint = (f"run the reproduction ({cfg.reproduce_config}, "
+            f"{' '.join(cfg.reproduce_overrides) or 'no overrides'}) first")
+    files = []  # (key, value, path, hint) of each checkpoint a row still to compute reads
+    for name in names:
+        row = cfg.rows[name]
+        if (out / "rows" / f"{name}.json").is_file():
+            continue  # computed in an earlier call
+        if row.get("model"):
+            files.append((f"rows.{name}.model", row.model, runs / row.model, hint))
+        elif row.get("retrain") and not (out / "models" / f"{name}.pt").is_file():
+            chain = str(row.retrain.chain)
+            for needed in (["incremental"] if chain != "incremental" else []) + [chain]:
+                if not (runs / needed / "state.json").is_file():
+                    raise missing_input(f"rows.{name}.retrain.chain", chain,
+                                        runs / needed / "state.json", "chain state", hint)
+            records = json.loads((runs / chain / "state.json").read_text()).get("records", [])
+            if int(row.retrain.iteration) >= len(records):
+                raise TkoopConfigError(f"rows.{name}.retrain.iteration = "
+                                       f"{row.retrain.iteration}: chain {chain} has "
+                                       f"{len(records)} iteration(s) in {runs}; {hint}")
+        elif row.get("controller") == "ppo":
+            files.append((f"policy of reproduce_config {cfg.reproduce_config}", base.policy,
+                          absolute(base.policy), "train one with recipes/ppo/train.py"))
+    for key, value, path, why in files:
+        if not path.is_file():
+            raise missing_input(key, value, path, "checkpoint", why)
+    if files:
+        from tkoop.rl.checkpoint import load_checkpoint
+
+        for _, _, path, _ in files:
+            load_checkpoint(path)  # a corrupt, truncated or unsafe file: refused now
 
 
 def box_center_controller(td) -> torch.Tensor:
@@ -64,13 +136,22 @@ def box_center_controller(td) -> torch.Tensor:
     return 0.5 * (td["action_low"] + td["action_high"])
 
 
-CONTROLLERS = {"replay": replay_controller, "box_center": box_center_controller}
+def controllers() -> dict:
+    """The fixed controllers (no model) a row may name."""
+    from tkoop.tracking import replay_controller
+
+    return {"replay": replay_controller, "box_center": box_center_controller}
 
 
 def retrained(base: DictConfig, cfg: DictConfig, suite, runs: pathlib.Path, spec: DictConfig,
               path: pathlib.Path) -> torch.nn.Module:
     """Iteration ``spec.iteration`` of chain ``spec.chain``, trained again on its own D(j)
     with ``cfg``'s training settings (``base``: the reproduction's, which made the chain)."""
+    from reproduce_chains import chain_learner, runner_for
+
+    from tkoop.methods import load_model, model_payload
+    from tkoop.rl import load_checkpoint, save_checkpoint
+
     if path.is_file():
         return load_model(load_checkpoint(path))
     learners: dict = {}
@@ -93,20 +174,28 @@ def retrained(base: DictConfig, cfg: DictConfig, suite, runs: pathlib.Path, spec
 def refit(model: torch.nn.Module, suite, spec: DictConfig, seed: int) -> torch.nn.Module:
     """``model`` with (A, B) refit on about ``spec.transitions`` transitions of D(0)'s
     training split (whole trajectories in a seeded order)."""
+    from tkoop.models.least_squares import refit_linear_operators, sample_transitions
+
     x0, u0, x1 = sample_transitions(suite.initial, suite.train_ids, int(spec.transitions), seed)
     return refit_linear_operators(model, x0, u0, x1, ridge=float(spec.get("ridge", 1e-6)))
 
 
 def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protocols: list,
             ks: tuple[int, ...], increment_windows: int, model_path: pathlib.Path) -> dict:
-    cfg = OmegaConf.merge(base, OmegaConf.from_dotlist(
-        [f"{k}={v}" for k, v in (row.get("overrides") or {}).items()]))
+    from reproduce_chains import runner_for
+
+    from tkoop.methods import load_model
+    from tkoop.metrics import kstep_prediction_error
+    from tkoop.rl import load_checkpoint
+    from tkoop.tracking import ppo_controller
+
+    cfg = row_config(base, row)
     method = str(row.get("method", "incremental"))
     controller = None
     if row.get("controller") == "ppo":  # the walking policy that made the references
         controller = ppo_controller.from_checkpoint(hydra.utils.to_absolute_path(base.policy))
     elif row.get("controller"):
-        controller = CONTROLLERS[row.controller]
+        controller = controllers()[row.controller]
     model, epre = None, {}
     if controller is None:
         model = (retrained(base, cfg, suite, runs, row.retrain, model_path)
@@ -135,6 +224,11 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
 
 
 def write_table(results: dict, out: pathlib.Path, title: str) -> None:
+    import csv
+
+    from tkoop.atomic import atomic_open, write_text_atomic
+    from tkoop.reporting import fall_cells
+
     sets = sorted({s for r in results.values() for s in r["tracking"]},
                   key=lambda s: (not s.startswith("increment"), s))
     header = ["row", "change"]
@@ -171,8 +265,14 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_inputs(cfg)  # before anything heavy is imported or out_dir made
+    import torch
+    from reproduce_chains import suite_of
+
+    from tkoop.atomic import write_json_atomic
+
     torch.set_num_threads(int(cfg.threads))
-    base = load_reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
+    base = reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
     base.progress = False
     suite = suite_of(base)
     runs = pathlib.Path(hydra.utils.to_absolute_path(base.out_dir)) / "runs"

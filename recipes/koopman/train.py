@@ -21,31 +21,33 @@ import pathlib
 import time
 
 import hydra
-import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.record.loggers import get_logger
 
-from tkoop.atomic import write_json_atomic
-from tkoop.data import TrajectoryDataset
-from tkoop.methods import (
-    MethodConfig,
-    build_loss,
-    build_model,
-    dataset_statistics,
-    load_model,
-    model_payload,
-)
-from tkoop.metrics import kstep_prediction_error
-from tkoop.reporting import plot_kstep, write_kstep_table
-from tkoop.rl import load_checkpoint, save_checkpoint
-from tkoop.training import TrainConfig, distributed_rank, resolve_device, train_world_model
+from tkoop.experiment import KoopmanConfig, check_config
+from tkoop.experiment.recipe_configs import missing_input
 
 NAMES = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC",
          "dkuc": "DKUC", "nndm": "NNDM"}
 
 
+def check_inputs(cfg: DictConfig) -> None:
+    """Everything about ``cfg`` that can be checked before any work: its schema
+    (:class:`tkoop.experiment.KoopmanConfig`) and the dataset D(0) it trains on."""
+    check_config(cfg, KoopmanConfig)
+    dataset = pathlib.Path(hydra.utils.to_absolute_path(cfg.dataset))
+    if not (dataset / "metadata.json").is_file():
+        raise missing_input("dataset", cfg.dataset, dataset, "dataset (metadata.json)",
+                            "build D(0) with recipes/datasets/build.py or point dataset at "
+                            "its initial/ folder")
+
+
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_inputs(cfg)  # before torch is imported, any process group or folder made
+    import torch
+
+    from tkoop.training import resolve_device
+
     torch.set_num_threads(int(cfg.threads))
     if int(os.environ.get("WORLD_SIZE", "1")) > 1:  # launched by torchrun
         import torch.distributed as dist
@@ -64,6 +66,22 @@ def main(cfg: DictConfig) -> None:
 
 
 def run(cfg: DictConfig) -> None:
+    from torchrl.record.loggers import get_logger
+
+    from tkoop.atomic import write_json_atomic
+    from tkoop.data import TrajectoryDataset
+    from tkoop.methods import (
+        MethodConfig,
+        build_loss,
+        build_model,
+        dataset_statistics,
+        load_model,
+        model_payload,
+    )
+    from tkoop.metrics import kstep_prediction_error
+    from tkoop.rl import load_checkpoint, save_checkpoint
+    from tkoop.training import TrainConfig, distributed_rank, train_world_model
+
     writer = distributed_rank()[0] == 0  # only rank 0 writes
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     (out / "models").mkdir(parents=True, exist_ok=True)
@@ -123,6 +141,8 @@ def run(cfg: DictConfig) -> None:
 
 def write_tables(results: dict, ks: list[int], out: pathlib.Path, title: str) -> None:
     """kstep.md / kstep.csv (one row per method) and kstep.png (E_pre against k)."""
+    from tkoop.reporting import plot_kstep, write_kstep_table
+
     epre = {m: s["E_pre"] for m, s in results.items()}
     write_kstep_table(epre, ks, out / "kstep", f"k-step prediction error, held-out D(0), "
                       f"{title}", NAMES)

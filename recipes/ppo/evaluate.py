@@ -19,14 +19,32 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import re
 
-import torch
-
-from tkoop.data.dataset import file_sha256
-from tkoop.rl.ppo import evaluate_walking, load_walking_policy, make_env
+from tkoop.errors import TkoopConfigError
+from tkoop.experiment import EvaluateArgs, check_config
+from tkoop.experiment.recipe_configs import missing_input
+from tkoop.options import TERRAINS
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 DEFAULT = ROOT / "checkpoints" / "ppo" / "flat-go2" / "policy.pt"
+
+
+def check_inputs(args: argparse.Namespace) -> None:
+    """The arguments against :class:`tkoop.experiment.EvaluateArgs` (the error names each
+    flag as typed, ``--num-envs``) and the checkpoint's existence, before torch is loaded."""
+    try:
+        check_config(vars(args), EvaluateArgs)
+    except TkoopConfigError as error:  # argparse's dest names back to the flags
+        names = "|".join(vars(args))
+        raise TkoopConfigError(re.sub(rf"(?<![\w-])({names})(?= = )",
+                                      lambda m: "--" + m.group(1).replace("_", "-"),
+                                      str(error).replace("bad config", "bad arguments", 1))
+                               ) from None
+    if not pathlib.Path(args.checkpoint).is_file():
+        raise missing_input("--checkpoint", args.checkpoint,
+                            pathlib.Path(args.checkpoint).resolve(), "walking policy",
+                            "give a policy.pt that recipes/ppo/train.py wrote")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -35,11 +53,17 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--num-envs", type=int, default=256)
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--seed", type=int, default=12345, help="commands and start states")
-    parser.add_argument("--terrain", choices=("flat", "rough"), default=None,
+    parser.add_argument("--terrain", choices=TERRAINS, default=None,
                         help="ground to evaluate on (default: the one the policy trained on)")
     parser.add_argument("--standing", action="store_true",
                         help="zero command for every robot (v = 0, yaw rate = 0)")
     args = parser.parse_args(argv)
+    check_inputs(args)  # before torch, TorchRL or MuJoCo are imported
+    import torch
+
+    from tkoop.data.dataset import file_sha256
+    from tkoop.rl.ppo import evaluate_walking, load_walking_policy, make_env
+
     torch.set_num_threads(2)
     actor, blob = load_walking_policy(args.checkpoint)
     env_cfg = dict(blob["config"]["env"])

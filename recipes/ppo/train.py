@@ -12,49 +12,103 @@ same command resumes exactly where the checkpoint left it. At the end ``policy.p
 
 from __future__ import annotations
 
-import csv
 import pathlib
-import shutil
-import time
+from typing import TYPE_CHECKING
 
 import hydra
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-from torchrl.data.replay_buffers import SamplerWithoutReplacement
-from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.value import GAE
-from torchrl.record.loggers import get_logger
-from tqdm import tqdm
 
-from tkoop.atomic import atomic_open, savefig_atomic
 from tkoop.errors import TkoopConfigError
-from tkoop.policies import make_walking_actor_critic
-from tkoop.rl import load_checkpoint, save_checkpoint, tensordict_from_plain, tensordict_to_plain
-from tkoop.rl.curriculum import CommandCurriculum
-from tkoop.rl.ppo import (
-    adapt_learning_rate,
-    load_loss_state,
-    load_walking_policy,
-    make_env,
-    nan_guard,
-    policy_joints,
-    update_kl,
-)
-from tkoop.rl.symmetry import RobotMirror, mirror_loss
+from tkoop.experiment import PPOConfig, check_config
+from tkoop.experiment.recipe_configs import missing_input
+
+if TYPE_CHECKING:
+    import torch
+
+# what a training checkpoint (last.pt) and a deployable policy (policy.pt) hold
+RESUME_KEYS = ("loss_module", "obs_norm", "optimizer", "collector", "env", "carrier",
+               "torch_rng", "lr", "iteration", "history")
+POLICY_KEYS = ("actor", "obs_dim", "default_pose", "config")
+
+
+def check_inputs(cfg: DictConfig) -> None:
+    """Everything about ``cfg`` that can be checked before any work: its schema
+    (:class:`tkoop.experiment.PPOConfig`), and the checkpoint the run starts from where it
+    is not its own ``last.pt``: ``checkpoint.resume_from`` (a training state) or
+    ``init_from`` (a policy to fine-tune), each read (``weights_only=True``) before the run
+    folder is made or the file copied into it."""
+    check_config(cfg, PPOConfig)
+    run_dir = pathlib.Path(hydra.utils.to_absolute_path(cfg.checkpoint.dir))
+    resuming = bool(cfg.checkpoint.resume) and (run_dir / "last.pt").is_file()
+    carried = cfg.checkpoint.get("resume_from")
+    to_read = []
+    if cfg.checkpoint.resume and not resuming and carried:
+        path = pathlib.Path(hydra.utils.to_absolute_path(carried))
+        if not path.is_file():
+            raise TkoopConfigError(f"checkpoint.resume_from = {carried}: {path} does not "
+                                   f"exist; give the last.pt a run saved, or drop the option")
+        to_read.append(("checkpoint.resume_from", path, "PPO training state (last.pt)",
+                        RESUME_KEYS))
+        resuming = True
+    if not resuming and cfg.get("init_from"):
+        path = pathlib.Path(hydra.utils.to_absolute_path(cfg.init_from))
+        if not path.is_file():
+            raise missing_input("init_from", cfg.init_from, path, "walking policy to fine-tune "
+                                "from", "train one with recipes/ppo/train.py, or set "
+                                "init_from=null")
+        to_read.append(("init_from", path, "walking policy (policy.pt)", POLICY_KEYS))
+    if to_read:
+        from tkoop.rl.checkpoint import load_checkpoint
+
+        for key, path, what, needed in to_read:
+            blob = load_checkpoint(path)  # a corrupt, truncated or unsafe file: refused now
+            lacking = [k for k in needed if k not in blob]
+            if lacking:
+                raise TkoopConfigError(f"{key} = {path} holds no {what}: it lacks {lacking}")
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_inputs(cfg)  # before anything heavy is imported or the run folder made
+    train(cfg)
+
+
+def train(cfg: DictConfig) -> None:
+    """The PPO run of ``cfg`` (checked by :func:`check_inputs`)."""
+    import shutil
+    import time
+
+    import torch
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+    from torchrl.record.loggers import get_logger
+    from tqdm import tqdm
+
+    from tkoop.policies import make_walking_actor_critic
+    from tkoop.rl import (
+        load_checkpoint,
+        save_checkpoint,
+        tensordict_from_plain,
+        tensordict_to_plain,
+    )
+    from tkoop.rl.curriculum import CommandCurriculum
+    from tkoop.rl.ppo import (
+        adapt_learning_rate,
+        load_loss_state,
+        load_walking_policy,
+        make_env,
+        nan_guard,
+        policy_joints,
+        update_kl,
+    )
+    from tkoop.rl.symmetry import RobotMirror, mirror_loss
+
     torch.set_num_threads(int(cfg.threads))
     torch.manual_seed(int(cfg.env.seed))
     run_dir = pathlib.Path(hydra.utils.to_absolute_path(cfg.checkpoint.dir))
-    run_dir.mkdir(parents=True, exist_ok=True)
     config = OmegaConf.to_container(cfg, resolve=True)
 
     # ---- env, policy, collector --------------------------------------------------------
@@ -88,6 +142,7 @@ def main(cfg: DictConfig) -> None:
     lr, iteration, history = float(cfg.optim.lr), 0, []
 
     # ---- resume --------------------------------------------------------------------------
+    run_dir.mkdir(parents=True, exist_ok=True)  # once the env and the networks are built
     last = run_dir / "last.pt"
     carried = cfg.checkpoint.get("resume_from")  # a run's last.pt kept elsewhere (committed)
     if cfg.checkpoint.resume and not last.is_file() and carried:
@@ -216,6 +271,8 @@ def main(cfg: DictConfig) -> None:
 def simulation_state_to_plain(state: dict) -> dict:
     """The env's simulation state for a checkpoint: its MuJoCo physics (a numpy array) as a
     tensor of the same dtype and bits, so that the file holds no numpy object."""
+    import torch
+
     return {**state, "phys": torch.from_numpy(state["phys"])}
 
 
@@ -228,6 +285,8 @@ def simulation_state_from_plain(state: dict) -> dict:
 def save_policy(path: pathlib.Path, actor: torch.nn.Module, obs_dim: int, default_pose: tuple,
                 config: dict, iteration: int, frames_per_batch: int) -> None:
     """The deployable policy: actor weights (with its observation statistics) and config."""
+    from tkoop.rl import save_checkpoint
+
     save_checkpoint(path, {"actor": actor.state_dict(), "obs_dim": obs_dim,
                            "default_pose": default_pose, "config": config,
                            "iterations": iteration, "frames": iteration * frames_per_batch})
@@ -238,6 +297,15 @@ def write_history(history: list[dict], run_dir: pathlib.Path) -> None:
     written atomically (a stop right after a checkpoint once left a truncated history.csv)."""
     if not history:
         return
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tkoop.atomic import atomic_open, savefig_atomic
+
     # every column any row has, in order of first appearance: a fine-tune's critic warm-up
     # rows have no loss_mirror (not computed while only the critic learns); their cells stay empty
     columns = list(dict.fromkeys(key for row in history for key in row))

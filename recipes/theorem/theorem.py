@@ -18,42 +18,61 @@ points already measured; resuming with other settings is refused). Writes ``theo
 
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import time
+from typing import TYPE_CHECKING
 
 import hydra
-import matplotlib
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from tkoop.errors import TkoopConfigError
+from tkoop.experiment import TheoremConfig, check_config
+from tkoop.experiment.recipe_configs import missing_input
 
-from tkoop.atomic import (  # noqa: E402
-    atomic_open,
-    savefig_atomic,
-    write_json_atomic,
-    write_text_atomic,
-)
-from tkoop.data import TrajectoryDataset  # noqa: E402
-from tkoop.errors import TkoopConfigError  # noqa: E402
-from tkoop.methods import (  # noqa: E402
-    MethodConfig,
-    build_loss,
-    build_model,
-    dataset_statistics,
-    load_model,
-    model_payload,
-)
-from tkoop.metrics import kstep_prediction_error  # noqa: E402
-from tkoop.rl import load_checkpoint, save_checkpoint  # noqa: E402
-from tkoop.training import TrainConfig, train_world_model  # noqa: E402
+if TYPE_CHECKING:
+    import torch
+
+    from tkoop.data import TrajectoryDataset
+
+
+def check_inputs(cfg: DictConfig) -> None:
+    """Everything about ``cfg`` that can be checked before any work: its schema
+    (:class:`tkoop.experiment.TheoremConfig`), the dataset D(0) (its metadata: a sweep's m
+    beyond every transition it holds is refused), and an ``out_dir`` whose ``points.json``
+    was measured with other settings or on other data."""
+    check_config(cfg, TheoremConfig)
+    dataset = pathlib.Path(hydra.utils.to_absolute_path(cfg.dataset))
+    if not (dataset / "metadata.json").is_file():
+        raise missing_input("dataset", cfg.dataset, dataset, "dataset (metadata.json)",
+                            "build D(0) with recipes/datasets/build.py or point dataset at "
+                            "its initial/ folder")
+    meta = json.loads((dataset / "metadata.json").read_text())
+    held = int(meta["num_steps"]) - int(meta["num_trajectories"])  # every transition of D(0)
+    asked = {**{f"ms[{i}]": int(m) for i, m in enumerate(cfg.ms)},
+             **({"fixed_m": int(cfg.fixed_m)} if cfg.fixed_m is not None and cfg.ns else {})}
+    beyond = {k: m for k, m in asked.items() if m > held}
+    if beyond:
+        raise TkoopConfigError(f"{', '.join(f'{k} = {m}' for k, m in beyond.items())}: "
+                               f"{dataset} holds {held} transitions in all (its training "
+                               f"split fewer): lower ms / fixed_m or collect more")
+    out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
+    measured_points(out / "points.json", settings_of(cfg, meta["chunks"]))
+
+
+def settings_of(cfg: DictConfig, chunks: list[dict]) -> dict:
+    """What a measured point depends on: the config without :data:`FREE_KEYS` and the
+    dataset's chunk hashes."""
+    settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
+                if k not in FREE_KEYS}
+    settings["dataset_chunks"] = [c["sha256"] for c in chunks]
+    return settings
 
 
 def first_transitions(dataset: TrajectoryDataset, ids: torch.Tensor, m: int) -> torch.Tensor:
     """The trajectory ids (a prefix of ``ids``) whose transitions first reach ``m``."""
+    import torch
+
     lengths = torch.bincount(dataset.rows.get("traj_id"))[ids] - 1
     count = int(torch.searchsorted(lengths.cumsum(0), torch.tensor(m)).item()) + 1
     if count > len(ids):
@@ -99,9 +118,25 @@ def measured_points(path: pathlib.Path, settings: dict) -> dict[str, dict]:
 
 @hydra.main(config_path="config", config_name="flat-g1", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_inputs(cfg)  # before anything heavy is imported or out_dir made
+    import torch
+
+    from tkoop.atomic import write_json_atomic
+    from tkoop.data import TrajectoryDataset
+    from tkoop.methods import (
+        MethodConfig,
+        build_loss,
+        build_model,
+        dataset_statistics,
+        load_model,
+        model_payload,
+    )
+    from tkoop.metrics import kstep_prediction_error
+    from tkoop.rl import load_checkpoint, save_checkpoint
+    from tkoop.training import TrainConfig, train_world_model
+
     torch.set_num_threads(int(cfg.threads))
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
-    (out / "models").mkdir(parents=True, exist_ok=True)
     dataset = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.dataset))
     train_ids, held_ids = dataset.split_ids(cfg.held_out, seed=int(cfg.train.seed))
     order = train_ids[torch.randperm(len(train_ids),
@@ -112,10 +147,9 @@ def main(cfg: DictConfig) -> None:
     stats = dataset_statistics(dataset, train_ids, method_cfg.state_std_floor)
     state_dim, action_dim = dataset.meta.state_layout["dim"], dataset.meta.action_dim
     available = int((torch.bincount(dataset.rows.get("traj_id"))[train_ids] - 1).sum())
-    settings = {k: v for k, v in OmegaConf.to_container(cfg, resolve=True).items()
-                if k not in FREE_KEYS}
-    settings["dataset_chunks"] = [c["sha256"] for c in dataset.meta.chunks]
+    settings = settings_of(cfg, dataset.meta.chunks)
     recorded = measured_points(out / "points.json", settings)
+    (out / "models").mkdir(parents=True, exist_ok=True)
     rows = []
     for sweep, m, n in points(cfg, available):
         name = f"m{m}_n{n}"
@@ -149,6 +183,15 @@ def main(cfg: DictConfig) -> None:
 
 
 def write_outputs(rows: list[dict], ks: list[int], out: pathlib.Path, title: str) -> None:
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tkoop.atomic import atomic_open, savefig_atomic, write_text_atomic
+
     keys = ["sweep", "m", "n", *[f"E_pre({k})" for k in ks]]
     with atomic_open(out / "theorem.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, keys)

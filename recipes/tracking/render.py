@@ -17,15 +17,36 @@ import time
 
 import hydra
 from omegaconf import DictConfig
-from PIL import Image
 
-from tkoop.render import load_clips, render_clips
+from tkoop.errors import TkoopConfigError
+from tkoop.experiment import RenderConfig, check_config
+from tkoop.experiment.recipe_configs import missing_input
+
+
+def check_inputs(cfg: DictConfig) -> pathlib.Path:
+    """The schema (:class:`tkoop.experiment.RenderConfig`) and the saved clip ``run`` names
+    (a run folder holding ``clip_states.pt``, or the file), before MuJoCo is loaded; the
+    clip file's path."""
+    check_config(cfg, RenderConfig)
+    if not cfg.run:
+        raise TkoopConfigError("run = None: give the run folder (or its clip_states.pt): "
+                               "run=<path>")
+    run = pathlib.Path(hydra.utils.to_absolute_path(cfg.run))
+    clips = run / "clip_states.pt" if run.is_dir() else run
+    if not clips.is_file():
+        raise missing_input("run", cfg.run, clips, "saved clip (clip_states.pt)",
+                            "run the reproduction or the tracking recipe with "
+                            "clip.enabled=true first")
+    return clips
 
 
 @hydra.main(config_path="config", config_name="render", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    if not cfg.run:
-        raise SystemExit("give the run folder (or its clip_states.pt): run=<path>")
+    check_inputs(cfg)  # before MuJoCo is imported or a frame rendered
+    from PIL import Image
+
+    from tkoop.render import load_clips, render_clips
+
     run = pathlib.Path(hydra.utils.to_absolute_path(cfg.run))
     clips = load_clips(run)
     folder = run if run.is_dir() else run.parent

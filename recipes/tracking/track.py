@@ -17,31 +17,60 @@ import pathlib
 import time
 
 import hydra
-import torch
 from omegaconf import DictConfig
 
-from tkoop.atomic import write_json_atomic
-from tkoop.data import TrajectoryDataset
-from tkoop.methods import load_model
-from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
-from tkoop.reporting import plot_joint_tracking, write_tracking_table
-from tkoop.rl import load_checkpoint
-from tkoop.robots import get_robot_spec
-from tkoop.tracking import (
-    TrackingConfig,
-    make_tracking_env,
-    model_controller,
-    ppo_controller,
-    references_tensor,
-    replay_controller,
-    track,
-)
+from tkoop.errors import TkoopConfigError
+from tkoop.experiment import TrackConfig, check_config
+from tkoop.experiment.recipe_configs import missing_input
 
 LABELS = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC", "dkuc": "DKUC",
           "nndm": "NNDM", "replay": "replay (reference actions)", "ppo": "ppo (reference policy)"}
 
 
+def check_inputs(cfg: DictConfig) -> None:
+    """Everything about ``cfg`` that can be checked before any work: its schema
+    (:class:`tkoop.experiment.TrackConfig`), the references (their length against
+    ``tracking.start_index`` + ``tracking.steps``, read from their metadata), a model file
+    per method and the walking policy of the ``ppo`` row, each checkpoint then read
+    (``weights_only=True``) so that a corrupt one stops the call before the first row."""
+    check_config(cfg, TrackConfig)
+    absolute = lambda value: pathlib.Path(hydra.utils.to_absolute_path(value))
+    refs = absolute(cfg.references)
+    if not (refs / "metadata.json").is_file():
+        raise missing_input("references", cfg.references, refs,
+                            "reference dataset (metadata.json)", "build R with "
+                            "recipes/datasets/build.py or point references at its references/ "
+                            "folder")
+    meta = json.loads((refs / "metadata.json").read_text())
+    steps, trajectories = int(meta.get("num_steps", 0)), int(meta.get("num_trajectories", 0))
+    need = int(cfg.tracking.start_index) + int(cfg.tracking.steps) + 1
+    if trajectories and steps % trajectories == 0 and steps // trajectories < need:
+        raise TkoopConfigError(f"tracking.start_index = {cfg.tracking.start_index} + "
+                               f"tracking.steps = {cfg.tracking.steps}: the references in "
+                               f"{refs} have {steps // trajectories} states each, {need} are "
+                               f"needed; lower them or build longer references")
+    files = [("models", cfg.models, absolute(cfg.models) / f"{method}.pt",
+              f"{method} model", "train it with recipes/koopman/train.py or drop it from "
+              "methods") for method in cfg.methods]
+    if "ppo" in cfg.reference_rows:
+        files.append(("policy", cfg.policy, absolute(cfg.policy), "walking-policy checkpoint",
+                      "train one with recipes/ppo/train.py or drop ppo from reference_rows"))
+    for key, value, path, what, hint in files:
+        if not path.is_file():
+            raise missing_input(key, value, path, what, hint)
+    from tkoop.rl.checkpoint import load_checkpoint
+
+    for _, _, path, _, _ in files:
+        load_checkpoint(path)  # a corrupt, truncated or unsafe file: refused now
+
+
 def controller_for(row: str, cfg: DictConfig, env, models_dir: pathlib.Path):
+    import torch
+
+    from tkoop.methods import load_model
+    from tkoop.rl import load_checkpoint
+    from tkoop.tracking import model_controller, ppo_controller, replay_controller
+
     if row == "replay":
         return replay_controller
     if row == "ppo":
@@ -55,11 +84,20 @@ def controller_for(row: str, cfg: DictConfig, env, models_dir: pathlib.Path):
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    check_inputs(cfg)  # before anything heavy is imported or out_dir made
+    import torch
+
+    from tkoop.atomic import write_json_atomic
+    from tkoop.data import TrajectoryDataset
+    from tkoop.render import check_rendering, clip_of, resolve_clip_rows, write_clip
+    from tkoop.robots import get_robot_spec
+    from tkoop.tracking import TrackingConfig, make_tracking_env, references_tensor, track
+
     torch.set_num_threads(int(cfg.threads))
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
-    out.mkdir(parents=True, exist_ok=True)
     if cfg.get("clip") and cfg.clip.enabled:
         check_rendering()  # before the work, not after it
+    out.mkdir(parents=True, exist_ok=True)
     refs_ds = TrajectoryDataset.load(hydra.utils.to_absolute_path(cfg.references))
     spec = get_robot_spec(refs_ds.meta.robot)
     eps_fail = cfg.eps_fail or spec.failure_threshold(refs_ds.meta.terrain)
@@ -110,6 +148,8 @@ def main(cfg: DictConfig) -> None:
 
 def write_outputs(results: dict, example: dict, out: pathlib.Path, title: str,
                   eps_fail: float) -> None:
+    from tkoop.reporting import plot_joint_tracking, write_tracking_table
+
     write_tracking_table(results, out / "table", f"Tracking of R-hat, {title}, eps_fail "
                          f"{eps_fail}", LABELS)
     plot_joint_tracking(example, out / "tracking.png", title, labels=LABELS)

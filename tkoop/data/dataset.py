@@ -39,6 +39,7 @@ from torchrl.data.replay_buffers import SliceSampler
 from tkoop.atomic import write_json_atomic
 from tkoop.data.sampler import WindowSampler
 from tkoop.errors import TkoopConfigError, TkoopDataError
+from tkoop.options import REPLAY_WEIGHTINGS
 
 FORMAT = "tkoop-trajectories-v1"
 
@@ -300,9 +301,6 @@ class TrajectoryDataset:
     def describe(self) -> dict[str, Any]:
         return {"path": str(self.path), "kind": self.meta.kind, "robot": self.meta.robot,
                 "steps": len(self), "trajectories": self.num_trajectories}
-
-
-REPLAY_WEIGHTINGS = ("window", "trajectory")
 
 
 def slice_replay_buffer(rows: TensorDict, slice_len: int, batch_size: int,

@@ -71,7 +71,8 @@ class TrainSchema:
         if device in ("cpu", "cuda", "auto") or (device.startswith("cuda:")
                                                  and device[5:].isdigit()):
             return []
-        return [f"train.device = {device!r}: choose cpu, cuda, cuda:<index> or auto"]
+        # check_config names it train.device (the schema's path and this key)
+        return [f"device = {device!r}: choose cpu, cuda, cuda:<index> or auto"]
 
 
 @dataclass
@@ -114,7 +115,7 @@ class ControlSchema:
         blocks = {"joint_pos", "joint_vel", "base_height", "base_lin_vel", "base_quat",
                   "base_gravity", "base_ang_vel"}
         unknown = sorted(set(values["state_weights"] or {}) - blocks)
-        return [f"control.state_weights names {unknown}: the state's blocks are "
+        return [f"state_weights names {unknown}: the state's blocks are "
                 f"{sorted(blocks)}"] if unknown else []
 
 

@@ -28,6 +28,7 @@ train.device = 'gpu': choose one of ['cpu', 'cuda']
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -75,8 +76,17 @@ def _check_schema(values: Any, schema: type, path: str) -> list[str]:
                                      spec.metadata)
     if not problems and hasattr(schema, "cross_check"):
         full = {**{k: _default(f) for k, f in fields.items()}, **values}
-        problems += [f"{path + ': ' if path else ''}{p}" for p in schema.cross_check(full)]
+        problems += [_under(path, p, fields) for p in schema.cross_check(full)]
     return problems
+
+
+def _under(path: str, problem: str, fields: Mapping) -> str:
+    """A cross check's problem under the schema's ``path``: ``train.device = ...`` where it
+    begins with one of the schema's keys, ``control: ...`` otherwise."""
+    if not path:
+        return problem
+    head = re.split(r"[ .\[=]", problem, maxsplit=1)[0]
+    return f"{path}.{problem}" if head in fields else f"{path}: {problem}"
 
 
 def _default(spec: dataclasses.Field) -> Any:
@@ -99,6 +109,11 @@ def _check_value(value: Any, kind: Any, key: str, metadata: Mapping = types.Mapp
         found = [_check_value(value, a, key, metadata) for a in options]
         if any(not f for f in found):
             return []
+        # the one option of the value's own kind: its problem (``0`` for ``int | list[int]``
+        # with ``ge: 1`` is out of range, not of the wrong type)
+        fitting = [f for a, f in zip(options, found) if _of_kind(value, a)]
+        if len(fitting) == 1:
+            return fitting[0]
         return found[0] if len(found) == 1 else [
             f"{key} = {value!r}: must be {' or '.join(_describe(a) for a in args)}"]
     if origin is Literal:
@@ -120,6 +135,26 @@ def _check_value(value: Any, kind: Any, key: str, metadata: Mapping = types.Mapp
         return [p for k, v in value.items() for p in _check_value(v, args[1], f"{key}.{k}",
                                                                   metadata)]
     return _check_scalar(value, kind, key, metadata)
+
+
+def _of_kind(value: Any, kind: Any) -> bool:
+    """Whether ``value`` is of ``kind``'s sort (a mapping, a list, a number, a string, ...),
+    whatever its range or choices."""
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if kind is Any:
+        return True
+    if origin is Literal:
+        return any(type(value) is type(a) for a in args)
+    if dataclasses.is_dataclass(kind) or origin is dict:
+        return isinstance(value, Mapping)
+    if origin is list:
+        return isinstance(value, (list, tuple))
+    if origin in (typing.Union, types.UnionType):
+        return any(_of_kind(value, a) for a in args)
+    if kind is type(None):
+        return value is None
+    return not _check_scalar(value, kind, "", {}) or (
+        kind is float and isinstance(value, (int, float)) and not isinstance(value, bool))
 
 
 def _check_scalar(value: Any, kind: Any, key: str, metadata: Mapping) -> list[str]:
