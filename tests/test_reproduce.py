@@ -380,8 +380,8 @@ def test_rough_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
 
 
 def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
-    """Flat-H1 (19 joint targets, the 45-dim humanoid state without orientation, H = 24,
-    eps_fail 0.15) through every stage, its data collected by the suite's own committed
+    """Flat-H1 (19 joint targets, the humanoid state with its gravity block: 45 + 3 dims,
+    H = 24, eps_fail 0.15) through every stage, its data collected by the suite's own committed
     walking policy (the config's, legs-only actor with a gait clock, 50M steps)."""
     data = tmp_path / "data"
     tiny = [o if o != "model.latent_dim=40" else "model.latent_dim=60" for o in TINY]  # > 45
@@ -392,7 +392,8 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     for kind in ("initial", "references"):
         meta = json.loads((data / kind / "metadata.json").read_text())
         assert (meta["robot"], meta["action_dim"]) == ("h1", 19)
-        assert meta["state_layout"]["dim"] == 45
+        assert meta["state_layout"]["dim"] == 48
+        assert meta["state_layout"]["orientation"] == "gravity"
         policy = ROOT / "checkpoints" / "ppo" / "flat-h1" / "policy.pt"
         assert meta["policy_sha256"] == file_sha256(policy), "not the suite's policy"
     metrics = json.loads((tmp_path / "metrics.json").read_text())
@@ -400,6 +401,8 @@ def test_humanoid_suite_end_to_end_at_tiny_scale(tmp_path) -> None:
     assert metrics["eps_fail"] == pytest.approx(0.15)
     assert metrics["settings"]["tracking"]["horizon"] == 24
     assert metrics["settings"]["control"]["qp_scaling"] == "jacobi"
+    assert metrics["settings"]["tracking"]["cut_at_fall"] is True
+    assert metrics["settings"]["algorithm"]["select_on"] == "T_sur_or_fall"
     for row in ("incremental", "dkuc", "replay", "ppo"):  # ppo: 10 joints + gait clock
         plain = metrics["rows"][row]["tracking"]["0.0"]
         assert 0 < plain["T_sur"] <= 60, (row, plain["T_sur"])
@@ -412,7 +415,7 @@ def test_clip_rows_that_are_not_run_are_refused_before_the_work(tmp_path, data_d
     run = _run(tmp_path, data_dir, "rows=[incremental]", "reference_rows=[]",
                "clip.enabled=true")
     assert run.returncode != 0
-    assert "clip rows ['replay'] are not among the rows run" in run.stderr
+    assert "clip.rows ['replay'] are not among the rows run" in run.stderr
     assert not (tmp_path / "runs" / "incremental").exists()  # nothing was trained
 
 

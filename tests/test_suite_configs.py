@@ -49,6 +49,12 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     assert trained.failure_threshold(terrain) == eps_fail and trained.horizon == horizon
     assert trained.state_layout.dim == state_dim
     humanoid = robot in ("h1", "g1")
+    # the humanoids' fall-aware settings (the Flat-H1 balance pilot): the gravity block in
+    # the state (3 dims more than the paper's), D_incre cut at the fall, selection on falls
+    orientation = "gravity" if humanoid else None
+    assert cfg.state_orientation == orientation and cfg.tracking.cut_at_fall == humanoid
+    assert cfg.algorithm.select_on == ("T_sur_or_fall" if humanoid else "T_sur")
+    assert trained.layout(orientation).dim == state_dim + 3 * humanoid
     if humanoid:  # legs-only actor with a gait clock (tkoop.envs.gait)
         assert ppo.env.gait.period_s == 0.8 and ppo.policy.controlled_joints is not None
     # the humanoids' PD-held joints: the normaliser's floor is R-hat's noise std, and the

@@ -95,7 +95,7 @@ def main() -> None:
             keep = kept(rows[arm], rows[base], requested)
             decisions.append(f"- {arm} against {base}: {'kept' if keep else 'reverted'}")
             base = arm if keep else base
-    for arm in ("A4", "A5"):
+    for arm in ("A4", "A5", "A6"):  # each on A3's base (arms.md, amendments 1 and 2)
         if rows.get(arm) and rows.get(base):
             keep = kept(rows[arm], rows[base], False)
             decisions.append(f"- {arm} against {base}: {'kept' if keep else 'reverted'}")

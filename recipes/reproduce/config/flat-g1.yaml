@@ -1,15 +1,24 @@
 # Flat-Unitree-G1 at the CPU scale: Flat-Go2's method, counts and controller (flat-go2.yaml) with the
 # paper's values for it: n(0) = 222, H = 16, NNDM hidden 256, l_D(0) = 100 (Table 5),
 # eps_fail from Table 4 (the robot spec). Paper (Table 11): Ours T_sur 190.1.
-# The humanoid state has no orientation (2 J + 7 dims) and the MPC controls every joint
-# target, the PD-held ones included (their box is the reference's own, a point).
+# The MPC controls every joint target, the PD-held ones included (their box is the
+# reference's own, a point).
 defaults:
   - flat-go2
   - _self_
 suite: flat-g1
+# Fall-aware settings chosen by the Flat-H1 balance pilot (docs/diagnosis/humanoid-mpc.md,
+# "Flat-H1 pilot"), not the paper's: its gravity block in the state (the paper's humanoid
+# state has no orientation; it calls it optional), D_incre ending at the first fall (as the
+# authors' episodes end at base contact) and TrackConverge on the survival counting falls.
+# The committed seed-0 results of this suite were made before them (their metrics.json
+# says state_orientation null, cut_at_fall false, select_on T_sur), so a call with these
+# settings is refused in that out_dir.
+state_orientation: gravity
 policy: checkpoints/ppo/flat-g1/policy.pt
 datasets:
   config_name: flat-g1
+  out_dir: data/${suite}/${scale}-gravity  # states with the gravity block
 model:
   latent_dim: 222
   nndm_hidden: 256
@@ -30,3 +39,7 @@ control:
                              # QPs unconverged after 5000 iterations at 85 s a step for 1024
                              # robots; scaled, with the PD-held joints eliminated: every QP
                              # solved, 66 times faster; docs/diagnosis/humanoid-mpc.md)
+tracking:
+  cut_at_fall: true
+algorithm:
+  select_on: T_sur_or_fall
