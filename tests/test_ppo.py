@@ -312,7 +312,7 @@ def test_a_warm_up_with_the_mirror_loss_keeps_every_history_column(
 def test_the_committed_policy_stands_still_under_a_zero_command(suite: str) -> None:
     """``evaluate.py --standing``: every command zero, no heading controller; the committed
     policy keeps every robot up and drifts by less than 0.1 m/s. For the humanoids this is
-    issue 12's standing check (balance comes from the walking policy, not the PD alone;
+    the standing check (balance comes from the walking policy, not the PD alone;
     Rough-G1's on its rough ground). The figures name the file by its SHA-256."""
     sys.path.insert(0, str(ROOT / "recipes" / "ppo"))
     from evaluate import main as evaluate

@@ -50,7 +50,8 @@ UNKNOWN_CODE = {"commit": None, "code_dirty": None}  # made before runs recorded
 def chain_code(run_dir: pathlib.Path) -> dict:
     """The code that started chain ``run_dir`` (``runs/<chain>/code.json``), which its rows
     are stamped with: a row whose model was resumed from an older run is as old as that
-    run, whatever code tracks it. :data:`UNKNOWN_CODE` for runs started before session 28."""
+    run, whatever code tracks it. :data:`UNKNOWN_CODE` for runs started before chains
+    recorded their code."""
     path = run_dir / "code.json"
     return json.loads(path.read_text()) if path.is_file() else dict(UNKNOWN_CODE)
 

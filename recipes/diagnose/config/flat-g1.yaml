@@ -1,6 +1,6 @@
 # Why every Flat-G1 robot falls under the Koopman MPC while its joints keep following their
 # targets (T(1) on the 1024 increment windows: T_sur 179.3, every robot fell, T_sur_or_fall
-# 63.6; docs/diagnosis/humanoid-mpc.md). Fixed on 2026-12-21 (session 25) before the
+# 63.6; docs/diagnosis/humanoid-mpc.md). Fixed on 2026-12-21 before the
 # reproduction's replay and ppo rows were read: one change per row, the same 256 increment
 # windows and the held-out references, plain protocol. Two questions:
 # 1. Is it the protocol? The open-loop reference actions (replay) and the walking policy

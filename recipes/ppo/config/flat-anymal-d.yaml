@@ -13,7 +13,7 @@ env:
       flat_orientation_l2: -5.0
       dof_torques_l2: -2.5e-5
       action_rate_l2: -0.04    # IsaacLab's -0.01 on actions / 0.5^2 on joint targets
-    clip_nonnegative: true     # Two starts (session 11) failed, kept in
+    clip_nonnegative: true     # Two starts failed, kept in
                                # checkpoints/ppo/flat-anymal-d/failed-starts/: (1) with this clip at 0
                                # (legged_gym) ANYmal's random 0.5 rad targets cost dof_acc 0.65
                                # and ang_vel_xy 0.51 a step (Go2: 0.02, 0.06) against 0.45 of
@@ -21,7 +21,7 @@ env:
                                # stayed at 0.30 over 30 iterations; (2) unclipped (IsaacLab's
                                # sum, no termination penalty) the robots learned to fall: fall
                                # rate 0.004 -> 0.17 a step in 20 iterations. Fixed by the
-                               # smaller initial noise below (a pre-registered A/B, README)
+                               # smaller initial noise below (a fixed beforehand A/B, README)
 policy:
   action_scale: 0.5            # IsaacLab base JointPositionActionCfg
   init_std: 0.5                # ours (IsaacLab 1.0): targets' std 0.25 rad at the start, as

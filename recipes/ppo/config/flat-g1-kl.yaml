@@ -1,4 +1,4 @@
-# Flat-G1's second follow-up, fixed on 2026-12-20 (session 21) after the 65M judgment and the
+# Flat-G1's second follow-up, fixed on 2026-12-20 after the 65M judgment and the
 # diagnosis in checkpoints/ppo/flat-g1/README.md ("The pinned learning rate"), before any
 # iteration with the fix ran. The adaptive learning rate followed a KL that included the
 # mirror images of the augmented minibatches, where it measures the policy's asymmetry

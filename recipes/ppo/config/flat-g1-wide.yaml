@@ -1,4 +1,4 @@
-# Flat-G1's follow-up run, fixed on 2026-12-18 (session 16) before the 50M-step policy was
+# Flat-G1's follow-up run, fixed on 2026-12-18 before the 50M-step policy was
 # evaluated, and run only if that policy misses the issue's bar (survival >= 0.95 over 500
 # steps on 256 random commands, v_x MAE <= 0.25 m/s; recipes/ppo/evaluate.py). The flat-g1
 # run plateaued with its command curriculum at 0.6 of the final range from iteration 1193

@@ -2,7 +2,7 @@
 # the paper's rough ground (heights U[0.005, 0.025] m in 0.005 m steps, the seeded heightfield
 # of D(0), R and tracking: tkoop.robots.terrain, terrain_seed 0).
 #
-# Plan fixed on 2026-12-20 (session 22) before any iteration ran. The 80M Flat-G1 policy
+# Plan fixed on 2026-12-20 before any iteration ran. The 80M Flat-G1 policy
 # (checkpoints/ppo/flat-g1/policy.pt, trained with the KL fix) meets the bar on flat ground
 # but not on rough (evaluate.py --terrain rough: survival 0.793 [0.739, 0.838], v_x MAE
 # 0.103), so one G1 policy cannot serve both suites. Training from scratch (rough-go2's way
@@ -20,7 +20,7 @@
 #
 # If it misses the bar on rough ground, the run resumes to 20M (rough-go2's rule) and is
 # judged again once there.
-# Result (session 23): it met the bar at 10M, survival 0.973 [0.945, 0.987] on rough ground,
+# Result: it met the bar at 10M, survival 0.973 [0.945, 0.987] on rough ground,
 # v_x MAE 0.112 [0.105, 0.119] m/s: checkpoints/ppo/rough-g1/ (policy.pt, evaluation-10M-*.json).
 defaults:
   - flat-g1
