@@ -79,7 +79,7 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
 
 
 def test_the_g1_follow_up_run_changes_only_the_command_range_and_budget() -> None:
-    """flat-g1-wide (fixed beforehand): flat-g1's run continued with one change, the whole
+    """flat-g1-wide (planned before it ran): flat-g1's run continued with one change, the whole
     command range, for 15M more steps; everything else as flat-g1 (its own run folder)."""
     base, wide = _compose("ppo", "flat-g1"), _compose("ppo", "flat-g1-wide")
     assert base.env.command_curriculum.start == 0.3 and wide.env.command_curriculum is None

@@ -343,7 +343,7 @@ class IncrementalLearner:
 
     def _rebuild_increments(self) -> TrajectoryDataset:
         """D_incre(1..j) of the finished iterations again, when ``increments/`` is gone (a
-        run carried to another sitting without it: ``lab/queue/carry_queue.sh``): D_incre(i)
+        run moved to another machine without it: ``lab/queue/carry_queue.sh``): D_incre(i)
         is T(i-1)'s tracking of the increment references, read from ``tracking/T{i-1}.pt``
         or, where that is gone too, tracked again from ``models/T{i-1}.pt`` (seeded: the
         same data on one machine, equal to rounding on another). Refused when the rows

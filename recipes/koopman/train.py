@@ -24,7 +24,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from tkoop.experiment import KoopmanConfig, check_config
-from tkoop.experiment.recipe_configs import missing_input
+from tkoop.experiment.recipe_configs import require_initial_dataset
 
 NAMES = {"incremental": "Ours T(0)", "dkrl": "DKRL", "dkac": "DKAC",
          "dkuc": "DKUC", "nndm": "NNDM"}
@@ -35,10 +35,7 @@ def check_inputs(cfg: DictConfig) -> None:
     (:class:`tkoop.experiment.KoopmanConfig`) and the dataset D(0) it trains on."""
     check_config(cfg, KoopmanConfig)
     dataset = pathlib.Path(hydra.utils.to_absolute_path(cfg.dataset))
-    if not (dataset / "metadata.json").is_file():
-        raise missing_input("dataset", cfg.dataset, dataset, "dataset (metadata.json)",
-                            "build D(0) with recipes/datasets/build.py or point dataset at "
-                            "its initial/ folder")
+    require_initial_dataset("dataset", cfg.dataset, dataset)
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

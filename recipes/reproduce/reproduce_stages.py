@@ -89,7 +89,7 @@ def reproduce(cfg: DictConfig, world: int = 1) -> None:
     root = pathlib.Path(__file__).resolve().parents[2]
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = runs_of(cfg)
-    earlier_rows(out, runs, cfg)  # rows of an earlier sitting: refused now, not at the end
+    earlier_rows(out, runs, cfg)  # rows made with other settings: refused now, not at the end
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
     if cfg.get("clip") and cfg.clip.enabled:  # before the work, not after it

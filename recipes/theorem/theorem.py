@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment import TheoremConfig, check_config
-from tkoop.experiment.recipe_configs import missing_input
+from tkoop.experiment.recipe_configs import require_initial_dataset
 
 if TYPE_CHECKING:
     import torch
@@ -43,11 +43,7 @@ def check_inputs(cfg: DictConfig) -> None:
     was measured with other settings or on other data."""
     check_config(cfg, TheoremConfig)
     dataset = pathlib.Path(hydra.utils.to_absolute_path(cfg.dataset))
-    if not (dataset / "metadata.json").is_file():
-        raise missing_input("dataset", cfg.dataset, dataset, "dataset (metadata.json)",
-                            "build D(0) with recipes/datasets/build.py or point dataset at "
-                            "its initial/ folder")
-    meta = json.loads((dataset / "metadata.json").read_text())
+    meta = require_initial_dataset("dataset", cfg.dataset, dataset)
     held = int(meta["num_steps"]) - int(meta["num_trajectories"])  # every transition of D(0)
     asked = {**{f"ms[{i}]": int(m) for i, m in enumerate(cfg.ms)},
              **({"fixed_m": int(cfg.fixed_m)} if cfg.fixed_m is not None and cfg.ns else {})}

@@ -16,7 +16,9 @@ of an input file a recipe needs and does not find."""
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import pathlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,6 +61,16 @@ def missing_input(key: str, value: Any, path: Any, what: str, hint: str) -> Tkoo
     """The error of an input a recipe needs and does not find, naming the key, its value as
     given and where it was looked for."""
     return TkoopConfigError(f"{key} = {value}: no {what} at {path}; {hint}")
+
+
+def require_initial_dataset(key: str, value: Any, path: pathlib.Path) -> dict:
+    """The metadata of the D(0) folder ``path`` that config ``key`` names (its value as
+    given), or the error of :func:`missing_input` where it holds none."""
+    if not (path / "metadata.json").is_file():
+        raise missing_input(key, value, path, "dataset (metadata.json)",
+                            "build D(0) with recipes/datasets/build.py or point "
+                            f"{key} at its initial/ folder")
+    return json.loads((path / "metadata.json").read_text())
 
 
 # ---- recipes/ppo/train.py --------------------------------------------------------------

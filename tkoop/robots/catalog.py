@@ -122,7 +122,7 @@ H1 = RobotSpec(
         "IsaacLab H1_CFG; torque limits: Menagerie h1.xml. Departure: the RL gains of "
         "unitree_rl_gym / IsaacLab (ankle kp 20-40) cannot hold the standing pose open loop "
         "(ankle stiffness below m g h = 500 N m/rad), which the standing check and a linear MPC "
-        "without a balance policy both need. Kept for Flat-H1 by the fixed beforehand gains "
+        "without a balance policy both need. Kept for Flat-H1 by the gains "
         "pilot (docs/recipes/ppo.md, 'Which PD gains'; 3M steps each, last 20 iterations): "
         "stiff fall rate 0.00028 a step, tracking 0.669; h1_isaaclab 0.0038 (bound 0.0026), "
         "0.705"),
@@ -186,7 +186,7 @@ G1_ISAACLAB = G1.with_gains(
     source="gains: IsaacLab G1_CFG (the 37-DoF G1: hip yaw/roll 150, hip pitch/knee/torso 200, "
            "kd 5; feet 20, kd 2; arms 40, kd 10; its torso gains on the 23-DoF waist yaw); "
            "pose: unitree_rl_mjlab G1-23 default; torque limits: Menagerie actuatorfrcrange. "
-           "Flat-G1's gains, by the fixed beforehand 3M-step pilots (checkpoints/ppo/flat-g1): "
+           "Flat-G1's gains, by the 3M-step pilots (checkpoints/ppo/flat-g1): "
            "fall rate 0.00074 a step against the stiff g1's 0.0064, tracking 0.755 against "
            "0.659",
     display_name="Unitree G1 (23 DoF, IsaacLab gains)", stands_on_pd=False)

@@ -21,7 +21,7 @@ env:
                                # stayed at 0.30 over 30 iterations; (2) unclipped (IsaacLab's
                                # sum, no termination penalty) the robots learned to fall: fall
                                # rate 0.004 -> 0.17 a step in 20 iterations. Fixed by the
-                               # smaller initial noise below (a fixed beforehand A/B, README)
+                               # smaller initial noise below (an A/B planned before it ran, README)
 policy:
   action_scale: 0.5            # IsaacLab base JointPositionActionCfg
   init_std: 0.5                # ours (IsaacLab 1.0): targets' std 0.25 rad at the start, as

@@ -67,7 +67,7 @@ model:
 train:
   epochs: [50, 40, 30]       # J(j) per iteration, the last repeating; halved on collapse.
                              # The authors' Go2 schedule 50/40/30/30 (their J(j) falls as D(j)
-                             # grows). Was 24/19/14 (x 0.48) until the fixed beforehand rerun
+                             # grows). Was 24/19/14 (x 0.48) until the planned rerun
                              # (docs/diagnosis/flat-go2.md): Ours 188.8 -> 199.0 mean T_sur
                              # over seeds 0-2, E_pre(1) 0.21 -> 0.18 in each, the change the
                              # rule fixed before the run asked for
