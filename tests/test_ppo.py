@@ -333,3 +333,17 @@ def test_the_committed_policy_stands_still_under_a_zero_command(suite: str) -> N
     vy_bound = 0.1 if suite == "flat-go2" else 0.15
     assert result["vx_mae"] < 0.1 and result["vy_mae"] < vy_bound, result
     assert result["yaw_rate_mae"] < 0.1, result
+
+
+def test_env_reset_block_puts_the_start_noise_on_every_joint() -> None:
+    """``env.reset.joint_pos_noise`` reaches the env: fresh episodes start within +-0.05 rad
+    of the standing pose on every joint (held ones included), and not at it."""
+    env_cfg = {"robot": "g1_isaaclab", "num_envs": 64, "seed": 3,
+               "reset": {"joint_pos_noise": 0.05, "base_yaw_range": 0.0}}
+    noisy, clean = make_env(env_cfg), make_env({**env_cfg, "reset": None})
+    noisy.reset(), clean.reset()
+    adr = noisy.robot.qpos_adr
+    offset = noisy._phys[:, noisy._qpos][:, adr] - clean._phys[:, clean._qpos][:, adr]
+    assert offset.shape == (64, 23)
+    assert abs(offset).max() <= 0.05 + 1e-9
+    assert (abs(offset) > 0.01).mean() > 0.7  # U(-0.05, 0.05): 80 % beyond 0.01

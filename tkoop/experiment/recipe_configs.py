@@ -109,6 +109,16 @@ class CurriculumSchema:
 
 
 @dataclass
+class ResetSchema:
+    """``env.reset``: tkoop.envs.ResetConfig, a fresh episode's noise around the standing
+    state."""
+
+    joint_pos_noise: float = field(default=0.0, metadata=NON_NEGATIVE)  # U(+-) [rad], every joint
+    base_yaw_range: float = field(default=math.pi, metadata=NON_NEGATIVE)  # U(+-) [rad]
+    base_lin_vel_noise: float = field(default=0.0, metadata=NON_NEGATIVE)  # U(+-) [m/s]
+
+
+@dataclass
 class RewardSchema:
     """``env.reward``: term weights (tkoop.envs.rewards) and legged_gym's clip at zero."""
 
@@ -147,6 +157,7 @@ class EnvSchema:
     command: CommandSchema = field(default_factory=CommandSchema)
     command_curriculum: CurriculumSchema | None = None
     reward: RewardSchema = field(default_factory=RewardSchema)
+    reset: ResetSchema | None = None
     gait: GaitSchema | None = None
     state_orientation: str | None = field(default=None, metadata={"choices": STATE_ORIENTATIONS})
 

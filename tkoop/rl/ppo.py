@@ -12,7 +12,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
-from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig
+from tkoop.envs import CommandConfig, LeggedEnv, LeggedEnvConfig, ResetConfig
 from tkoop.envs.gait import GaitConfig
 from tkoop.errors import TkoopDataError
 from tkoop.metrics import ratio_bootstrap_ci, wilson_interval
@@ -36,6 +36,8 @@ def make_env(env_cfg: Mapping[str, Any], *, num_envs: int | None = None, seed: i
     if "weights" in reward:
         cfg.reward.weights = {k: float(v) for k, v in dict(reward["weights"]).items()}
     cfg.reward.clip_nonnegative = bool(reward.get("clip_nonnegative", True))
+    if env_cfg.get("reset"):  # noise on a fresh episode's start (legged_gym's reset ranges)
+        cfg.reset = ResetConfig(**{k: float(v) for k, v in dict(env_cfg["reset"]).items()})
     if env_cfg.get("gait"):  # a gait clock in the observation (biped policies)
         cfg.gait = GaitConfig(**dict(env_cfg["gait"]))
     cfg.state_orientation = env_cfg.get("state_orientation")  # the state x_t, not the policy's
