@@ -12,6 +12,7 @@ import sys
 
 import pytest
 import torch
+from recipe_modules import recipe_module
 from tensordict import TensorDict
 
 from tkoop import TkoopConfigError, TkoopDataError
@@ -127,15 +128,15 @@ def test_datasets_recipe_refuses_before_loading_the_policy(tmp_path, args, named
 def test_every_committed_config_passes_its_schema() -> None:
     from omegaconf import OmegaConf
 
-    def load(folder: pathlib.Path, name: str):
-        raw = OmegaConf.load(folder / f"{name}.yaml")
-        parts = [load(folder, d) for d in raw.pop("defaults", []) if d != "_self_"]
-        return OmegaConf.merge(*parts, raw)
+    from tkoop.experiment.configs import load_reproduce_config as load
 
     for schema, folder in ((ReproduceConfig, ROOT / "recipes/reproduce/config"),
                            (DatasetsConfig, ROOT / "recipes/datasets/config")):
         for path in sorted(folder.glob("*.yaml")):
-            check_config(load(folder, path.stem), schema)
+            check_config(load(path.stem, folder=folder), schema)
+    for variant in sorted((ROOT / "recipes/reproduce/config/variant").glob("*.yaml")):
+        merged = OmegaConf.merge(load("flat-go2-small"), OmegaConf.load(variant))
+        check_config(merged, ReproduceConfig)  # a variant over a suite config
     with pytest.raises(TkoopConfigError, match="rows and reference_rows are both empty"):
         check_config({"rows": [], "reference_rows": []}, ReproduceConfig)
 
@@ -266,15 +267,7 @@ def test_recipe_refuses_before_any_work(tmp_path, recipe, args, named) -> None:
     assert not (tmp_path / "out").exists()  # nothing was made: no run folder, no outputs
 
 
-def _with_defaults(folder: pathlib.Path, name: str):
-    from omegaconf import OmegaConf
-
-    raw = OmegaConf.load(folder / f"{name}.yaml")
-    parts = [_with_defaults(folder, d) for d in raw.pop("defaults", []) if d != "_self_"]
-    return OmegaConf.merge(*parts, raw)
-
-
-def test_every_recipe_config_passes_its_schema(monkeypatch) -> None:
+def test_every_recipe_config_passes_its_schema() -> None:
     """Every YAML of every recipe's config folder, its ``defaults`` merged, passes its
     schema (so every key has a field); the diagnosis rows' overrides pass the
     reproduction's."""
@@ -286,6 +279,7 @@ def test_every_recipe_config_passes_its_schema(monkeypatch) -> None:
         TheoremConfig,
         TrackConfig,
     )
+    from tkoop.experiment.configs import load_reproduce_config
 
     schemas = {"ppo": PPOConfig, "koopman": KoopmanConfig, "tracking": TrackConfig,
                "tracking/render": RenderConfig, "diagnose": DiagnoseConfig,
@@ -295,22 +289,19 @@ def test_every_recipe_config_passes_its_schema(monkeypatch) -> None:
         folder = ROOT / "recipes" / recipe / "config"
         for path in sorted(folder.glob("*.yaml")):
             schema = schemas.get(f"{recipe}/{path.stem}", schemas[recipe])
-            check_config(_with_defaults(folder, path.stem), schema)
+            check_config(load_reproduce_config(path.stem, folder=folder), schema)
             checked.append(path)
     # a recipe with a config folder has a schema here or in the test above
     assert {p.parent.parent.name for p in (ROOT / "recipes").glob("*/config/*.yaml")} == {
         "ppo", "koopman", "tracking", "diagnose", "theorem", "reproduce", "datasets"}
     assert len(checked) >= 18
-    monkeypatch.syspath_prepend(str(ROOT / "recipes" / "diagnose"))
-    import diagnose
-
+    diagnose = recipe_module("diagnose/diagnose.py")
     for path in sorted((ROOT / "recipes/diagnose/config").glob("*.yaml")):
-        cfg = _with_defaults(path.parent, path.stem)
-        base = diagnose.reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
+        cfg = load_reproduce_config(path.stem, folder=path.parent)
+        base = load_reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
         check_config(base, ReproduceConfig)
         for row in cfg.rows.values():
             check_config(diagnose.row_config(base, row), ReproduceConfig)
-    sys.modules.pop("diagnose", None)
 
 
 @pytest.mark.parametrize("values,schema,named", [

@@ -1,11 +1,10 @@
 """A reproduction records the code that made each row: the commit it runs, whether the code is
-dirty, and each chain's stamp (``recipes/reproduce/reproduce_settings.py``)."""
+dirty, and each chain's stamp (:mod:`tkoop.experiment.settings`)."""
 
 from __future__ import annotations
 
 import pathlib
 import subprocess
-import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -30,8 +29,7 @@ def _history(repo: pathlib.Path, commits: int) -> list[str]:
 
 def test_a_reproduction_records_the_commit_it_runs_and_whether_its_code_is_dirty(
         tmp_path) -> None:
-    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-    from reproduce_settings import code_version
+    from tkoop.experiment.settings import code_version
 
     assert code_version(tmp_path) == {"commit": None, "code_dirty": None}  # not a checkout
     (sha,) = _history(tmp_path / "repo", 1)
@@ -44,8 +42,7 @@ def test_a_reproduction_records_the_commit_it_runs_and_whether_its_code_is_dirty
 def test_a_chain_is_stamped_with_the_code_that_started_it(tmp_path) -> None:
     """A row's commit is its chain's (``runs/<chain>/code.json``): a chain resumed from a run
     made before runs recorded their code stays unknown, whatever code resumes it."""
-    sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-    from reproduce_settings import CODE_VERSION, UNKNOWN_CODE, chain_code, stamp_new_chain
+    from tkoop.experiment.settings import CODE_VERSION, UNKNOWN_CODE, chain_code, stamp_new_chain
 
     fresh, old, ablation = (tmp_path / n for n in ("dkrl", "dkuc", "no_dim_increment"))
     stamp_new_chain(fresh)

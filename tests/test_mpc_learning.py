@@ -4,11 +4,10 @@ float64 central differences and against cvxpylayers, and recovery of a known cos
 from __future__ import annotations
 
 import json
-import pathlib
-import sys
 
 import pytest
 import torch
+from recipe_modules import recipe_module
 
 from tkoop import TkoopConfigError
 from tkoop.control import solve_mpc
@@ -263,9 +262,7 @@ def test_the_judge_needs_intervals_apart_a_lower_action_error_and_every_seed(tmp
     the 2 m/s push in seeds 0 and 1 (intervals apart, plain E_JrAE 20 < 30) and not plainly
     (its plain interval touches Ours': 163 - 1 = 160 + 2 is not above); 'model' is apart
     but acts worse (35 > 30; its push E_JrAE, 25, is not the one judged)."""
-    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes"
-                           / "mpc_learning"))
-    from judge import main as judge_main
+    judge_main = recipe_module("mpc_learning/judge.py").main
 
     def write(seed: int, cost_push: float) -> None:
         folder = tmp_path / f"seed{seed}" / "mpc_learning"

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import importlib.util
 import pathlib
-import sys
 
 import pytest
 import torch
 from omegaconf import OmegaConf
+from recipe_modules import recipe_module
 
 from tkoop import TkoopConfigError
 from tkoop.data import TrajectoryDataset
@@ -84,11 +84,7 @@ def test_bad_options_are_refused(walking, monkeypatch) -> None:
 
 def test_the_datasets_recipe_builds_from_shards(walking, one_process,
                                                 tmp_path: pathlib.Path) -> None:
-    sys.path.insert(0, str(ROOT / "recipes" / "datasets"))
-    try:
-        from build import build
-    finally:
-        sys.path.pop(0)
+    build = recipe_module("datasets/build.py").build
     actor, env_cfg = walking
     cfg = OmegaConf.create({
         "seed": 5, "scale": "tiny", "policy": str(POLICY),

@@ -13,6 +13,7 @@ import time
 
 import pytest
 import torch
+from recipe_modules import recipe_module
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -314,8 +315,7 @@ def test_the_committed_policy_stands_still_under_a_zero_command(suite: str) -> N
     policy keeps every robot up and drifts by less than 0.1 m/s. For the humanoids this is
     the standing check (balance comes from the walking policy, not the PD alone;
     Rough-G1's on its rough ground). The figures name the file by its SHA-256."""
-    sys.path.insert(0, str(ROOT / "recipes" / "ppo"))
-    from evaluate import main as evaluate
+    evaluate = recipe_module("ppo/evaluate.py").main
 
     from tkoop.data.dataset import file_sha256
 

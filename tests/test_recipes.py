@@ -10,6 +10,7 @@ import sys
 
 import pytest
 import torch
+from recipe_modules import recipe_module
 
 from tkoop.data import TrajectoryDataset
 from tkoop.methods import load_model
@@ -110,8 +111,7 @@ def test_theorem_recipe_sweeps_m_and_n(pipeline: pathlib.Path) -> None:
     transitions (whole trajectories), a point shared by both sweeps is trained once, the
     measured points resume without their models (and only with the same settings), and an
     m beyond the training split is refused."""
-    sys.path.insert(0, str(ROOT / "recipes" / "theorem"))
-    from theorem import first_transitions
+    first_transitions = recipe_module("theorem/theorem.py").first_transitions
 
     out = pipeline / "theorem"
     common = [f"dataset={pipeline}/data/initial", f"out_dir={out}", "held_out=0.25",

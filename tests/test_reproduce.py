@@ -243,9 +243,8 @@ def test_normalization_switch(tmp_path, data_dir, normalization) -> None:
     assert torch.equal(mean[0], mean[1]) == (normalization == "initial")
 
 
-def test_incremental_recipe_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
-    run = _run(tmp_path, data_dir, "algorithm.max_iterations=1",
-               script="recipes/incremental/train.py")
+def test_algorithm1_variant_runs_algorithm_1_alone(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "+variant=algorithm1", "algorithm.max_iterations=1")
     assert run.returncode == 0, run.stderr[-3000:]
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     rows = metrics["rows"]
@@ -419,11 +418,11 @@ def test_clip_rows_that_are_not_run_are_refused_before_the_work(tmp_path, data_d
     assert not (tmp_path / "runs" / "incremental").exists()  # nothing was trained
 
 
-def test_mpc_learning_recipe_runs_and_clips_its_own_rows(tmp_path, data_dir) -> None:
-    run = _run(tmp_path, data_dir, f"runs_dir={tmp_path}/runs", "protocols=[0.0]",
+def test_mpc_learning_variant_runs_and_clips_its_own_rows(tmp_path, data_dir) -> None:
+    run = _run(tmp_path, data_dir, "+variant=mpc_learning", f"runs_dir={tmp_path}/runs",
+               "protocols=[0.0]",
                "mpc_learning.steps=4", "mpc_learning.demo_stride=8", "clip.enabled=true",
-               "clip.width=48", "clip.height=32", "clip.stride=20", "clip.references=1",
-               script="recipes/mpc_learning/learn.py")
+               "clip.width=48", "clip.height=32", "clip.stride=20", "clip.references=1")
     assert run.returncode == 0, run.stderr[-3000:]
     rows = json.loads((tmp_path / "metrics.json").read_text())["rows"]
     assert set(rows) == {"incremental", "incremental_learned_cost", "incremental_control_aware"}

@@ -1,16 +1,15 @@
-"""recipes/reproduce/summarize.py: the summary over seeds and Table 1 over suites, from
+"""tkoop.experiment.summary: the summary over seeds and Table 1 over suites, from
 hand-made metrics.json files whose means and spreads are known."""
 
 from __future__ import annotations
 
 import json
 import pathlib
-import sys
 
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "recipes" / "reproduce"))
-from summarize import PAPER, summarize, summarize_suites  # noqa: E402
+from tkoop.experiment.compare import main as compare_main
+from tkoop.experiment.summary import PAPER, summarize, summarize_suites
 
 
 def _metrics(suite: str, seed: int, t_sur: dict[str, float], falls: bool = True) -> dict:
@@ -129,8 +128,6 @@ def _run_metrics(seed: int, t_sur: dict[str, float], e_pre1: float) -> dict:
 def test_compare_two_runs_row_by_row(tmp_path) -> None:
     """Seed-by-seed changes and their mean over the seeds both folders hold (seed 2 only in
     the first is left out)."""
-    from compare import main as compare_main
-
     for seed, (before, after) in enumerate([(186.0, 195.5), (190.0, 188.0), (170.0, 0.0)]):
         (tmp_path / "a" / f"seed{seed}").mkdir(parents=True)
         (tmp_path / "a" / f"seed{seed}" / "metrics.json").write_text(

@@ -21,14 +21,11 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import sys
 
 import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import load_reproduce_config, runner_for, suite_of  # noqa: E402
-
+from tkoop.experiment.chains import load_reproduce_config, runner_for, suite_of  # noqa: E402
 from tkoop.methods import load_model  # noqa: E402
 from tkoop.metrics import wilson_interval  # noqa: E402
 from tkoop.rl import load_checkpoint  # noqa: E402

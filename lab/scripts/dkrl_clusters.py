@@ -22,14 +22,12 @@ and switches count the steps before each robot's failure only. Writes
 from __future__ import annotations
 
 import pathlib
-import sys
 
 import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import finished_run_parser, load_finished_run  # noqa: E402
-from reproduce_tracking import row_tracker  # noqa: E402
+from tkoop.experiment.chains import finished_run_parser, load_finished_run  # noqa: E402
+from tkoop.experiment.row_tracking import row_tracker  # noqa: E402
 
 
 class RecordedClusters:

@@ -14,19 +14,16 @@ share that fell before their joint failure, and survival counting falls too. Wri
 from __future__ import annotations
 
 import pathlib
-import sys
 
 import torch
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "recipes" / "reproduce"))
-from reproduce_chains import (  # noqa: E402
+from tkoop.experiment.chains import (  # noqa: E402
     finished_run_parser,
     load_finished_run,
     selected_iteration,
 )
-from reproduce_tracking import row_tracker  # noqa: E402
-
+from tkoop.experiment.row_tracking import row_tracker  # noqa: E402
 from tkoop.experiment.rows import LABELS, ROWS  # noqa: E402
 
 

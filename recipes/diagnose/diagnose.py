@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import sys
 import time
 from typing import TYPE_CHECKING
 
@@ -38,25 +37,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment import DiagnoseConfig, ReproduceConfig, check_config
+from tkoop.experiment.configs import REPRODUCE_CONFIGS, load_reproduce_config
 from tkoop.experiment.recipe_configs import missing_input
 from tkoop.experiment.rows import CHAINS
 
 if TYPE_CHECKING:
     import torch
 
-REPRODUCE = pathlib.Path(__file__).resolve().parents[1] / "reproduce"
-sys.path.insert(0, str(REPRODUCE))  # the reproduction's modules, imported where used
-
-
-def reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
-    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
-    read with OmegaConf alone (``reproduce_chains.load_reproduce_config`` without its heavy
-    imports)."""
-    raw = OmegaConf.load(REPRODUCE / "config" / f"{name}.yaml")
-    parts = [reproduce_config(d) for d in raw.pop("defaults", []) if d != "_self_"]
-    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
-    cfg.pop("hydra", None)
-    return cfg
+REPRODUCE = REPRODUCE_CONFIGS.parent
 
 
 def row_config(base: DictConfig, row: DictConfig) -> DictConfig:
@@ -77,7 +65,7 @@ def check_inputs(cfg: DictConfig) -> None:
         raise missing_input("reproduce_config", cfg.reproduce_config,
                             REPRODUCE / "config" / f"{cfg.reproduce_config}.yaml",
                             "reproduction config", "name one of recipes/reproduce/config/")
-    base = reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
+    base = load_reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
     try:
         check_config(base, ReproduceConfig)
     except TkoopConfigError as error:
@@ -147,8 +135,7 @@ def retrained(base: DictConfig, cfg: DictConfig, suite, runs: pathlib.Path, spec
               path: pathlib.Path) -> torch.nn.Module:
     """Iteration ``spec.iteration`` of chain ``spec.chain``, trained again on its own D(j)
     with ``cfg``'s training settings (``base``: the reproduction's, which made the chain)."""
-    from reproduce_chains import chain_learner, runner_for
-
+    from tkoop.experiment.chains import chain_learner, runner_for
     from tkoop.methods import load_model, model_payload
     from tkoop.rl import load_checkpoint, save_checkpoint
 
@@ -182,8 +169,7 @@ def refit(model: torch.nn.Module, suite, spec: DictConfig, seed: int) -> torch.n
 
 def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protocols: list,
             ks: tuple[int, ...], increment_windows: int, model_path: pathlib.Path) -> dict:
-    from reproduce_chains import runner_for
-
+    from tkoop.experiment.chains import runner_for
     from tkoop.methods import load_model
     from tkoop.metrics import kstep_prediction_error
     from tkoop.rl import load_checkpoint
@@ -267,12 +253,12 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
 def main(cfg: DictConfig) -> None:
     check_inputs(cfg)  # before anything heavy is imported or out_dir made
     import torch
-    from reproduce_chains import suite_of
 
     from tkoop.atomic import write_json_atomic
+    from tkoop.experiment.chains import suite_of
 
     torch.set_num_threads(int(cfg.threads))
-    base = reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
+    base = load_reproduce_config(cfg.reproduce_config, list(cfg.reproduce_overrides))
     base.progress = False
     suite = suite_of(base)
     runs = pathlib.Path(hydra.utils.to_absolute_path(base.out_dir)) / "runs"

@@ -2,9 +2,10 @@
 
     python recipes/mpc_learning/judge.py results/flat-go2/cpu
 
-Reads ``seed<k>/mpc_learning/metrics.json`` (written by ``learn.py``) and, for every learned
-row, seed and protocol, sets its T_sur and 95 % interval over references beside Ours' (the
-``incremental`` row of the same call). A row **gains** in a seed and protocol when
+Reads ``seed<k>/mpc_learning/metrics.json`` (written by the reproduction's ``mpc_learning``
+variant) and, for every learned row, seed and protocol, sets its T_sur and 95 % interval
+over references beside Ours' (the ``incremental`` row of the same call). A row **gains**
+in a seed and protocol when
 
     T_sur_ci_low(row) > T_sur_ci_high(Ours)   and   E_JrAE(row) < E_JrAE(Ours)  (plain),
 
@@ -22,10 +23,8 @@ import argparse
 import json
 import pathlib
 import statistics
-import sys
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "reproduce"))
-from compare import row_values, write_report  # noqa: E402
+from tkoop.experiment.compare import row_values, write_report
 
 OURS = "incremental"
 
@@ -46,8 +45,8 @@ def judge(runs: dict[int, dict]) -> list[dict]:
     for seed, run in sorted(runs.items()):
         rows = run["rows"]
         if OURS not in rows:
-            raise SystemExit(f"seed {seed}: no '{OURS}' row to judge against; run learn.py "
-                             f"with rows=[{OURS},...]")
+            raise SystemExit(f"seed {seed}: no '{OURS}' row to judge against; run the "
+                             f"mpc_learning variant with rows=[{OURS},...]")
         ours = row_values(rows[OURS])
         for name in rows:
             if name == OURS:
@@ -124,11 +123,12 @@ def main(argv: list[str] | None = None) -> pathlib.Path:
     runs = runs_of(args.folder)
     if not runs:
         raise SystemExit(f"no seed*/mpc_learning/metrics.json under {args.folder}: run "
-                         "recipes/mpc_learning/learn.py first")
+                         "recipes/reproduce/reproduce.py +variant=mpc_learning first")
     records = judge(runs)
     if not records:
-        raise SystemExit(f"no learned row beside '{OURS}' under {args.folder}: run learn.py "
-                         "with rows=[incremental,incremental_learned_cost,...]")
+        raise SystemExit(f"no learned row beside '{OURS}' under {args.folder}: run the "
+                         "mpc_learning variant with rows=[incremental,"
+                         "incremental_learned_cost,...]")
     text = report(records, sorted(runs), args.min_seeds)
     return write_report((args.out or args.folder) / "mpc_learning", text, records,
                         list(records[0]))

@@ -45,7 +45,7 @@ def check_inputs(cfg: DictConfig) -> None:
     other settings, and the walking policy where the datasets still have to be built from
     it or the ppo row runs it."""
     check_config(cfg, ReproduceConfig)
-    from reproduce_settings import check_settings, earlier_rows
+    from tkoop.experiment.settings import check_settings, earlier_rows
 
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
@@ -69,7 +69,7 @@ def check_inputs(cfg: DictConfig) -> None:
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     check_inputs(cfg)  # before anything heavy is imported, any data, model or process made
-    from reproduce_stages import run
+    from tkoop.experiment.stages import run
 
     run(cfg)
 

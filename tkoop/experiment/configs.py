@@ -7,8 +7,11 @@ trained. Defaults are the Flat-Go2 CPU scale's; the YAML files hold every value.
 from __future__ import annotations
 
 import importlib.util
+import pathlib
 from dataclasses import dataclass, field
 from typing import Any, Literal
+
+from omegaconf import DictConfig, OmegaConf
 
 from tkoop.experiment.rows import ROWS
 from tkoop.options import (
@@ -18,6 +21,22 @@ from tkoop.options import (
     STATE_ORIENTATIONS,
     TRACKING_BOUNDS,
 )
+
+# the reproduction recipe's configs (recipes/reproduce/config in a checkout)
+REPRODUCE_CONFIGS = pathlib.Path(__file__).resolve().parents[2] / "recipes" / "reproduce" / "config"
+
+
+def load_reproduce_config(name: str, overrides: list[str] = (),
+                          folder: pathlib.Path = REPRODUCE_CONFIGS) -> DictConfig:
+    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
+    read with OmegaConf outside hydra (for the diagnosis recipe and scripts)."""
+    raw = OmegaConf.load(folder / f"{name}.yaml")
+    parts = [load_reproduce_config(d, folder=folder) for d in raw.pop("defaults", [])
+             if d != "_self_"]
+    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
+    cfg.pop("hydra", None)
+    return cfg
+
 
 MODEL_ROWS = frozenset(r for r, spec in ROWS.items() if spec.chain is not None)
 REFERENCE_ROWS = frozenset(r for r, spec in ROWS.items() if spec.chain is None)

@@ -24,7 +24,7 @@ class Row:
     chain: str | None = None  # None: a reference row (replay / ppo), no model
     select: str = "first"  # "track_converge" (the paper's rule), "first", "last"
     tuning: str | None = None  # learned through the MPC: learned_cost, control_aware, or
-    # cost_and_model (recipes/mpc_learning/learn.py)
+    # cost_and_model (recipes/reproduce/reproduce.py +variant=mpc_learning)
     demos: str = "references"  # a tuning row's demonstrations: the references' steps, or
     # "visited": DAgger, with the states the MPC visits labelled by the walking policy
 

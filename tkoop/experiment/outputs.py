@@ -8,10 +8,10 @@ import pathlib
 
 import torch
 from omegaconf import DictConfig
-from reproduce_settings import UNKNOWN_CODE, result_settings
 
 from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
 from tkoop.experiment.rows import CHAINS, LABELS, ROWS
+from tkoop.experiment.settings import UNKNOWN_CODE, result_settings
 from tkoop.reporting import (
     plot_joint_tracking,
     plot_kstep,
@@ -25,7 +25,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
                   stage_seconds: dict, earlier: dict | None = None) -> None:
     """Every table and figure of ``out`` from this call's ``results`` and the rows of an
     earlier sitting (``earlier``: its ``metrics.json``, checked by
-    :func:`reproduce_settings.earlier_rows`) that this call did not recompute."""
+    :func:`tkoop.experiment.settings.earlier_rows`) that this call did not recompute."""
     earlier = earlier or {}
     title = f"{cfg.suite} ({cfg.scale} scale, seed {cfg.seed}, {suite.eval_refs.shape[0]} " \
             f"held-out refs, eps_fail {suite.eps_fail})"
@@ -78,7 +78,8 @@ def log_rows(cfg: DictConfig, out: pathlib.Path, rows: dict) -> None:
     fall share with its Wilson interval, the joint and root errors, so that a comparison in
     wandb shows whether the robots stayed up."""
     import hydra
-    from reproduce_chains import loggers_for
+
+    from tkoop.experiment.chains import loggers_for
 
     runs = pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
         else out / "runs"

@@ -11,12 +11,17 @@ from dataclasses import asdict
 import hydra
 import torch
 from omegaconf import DictConfig, OmegaConf
-from reproduce_chains import loggers_for, runner_for, selected_iteration, track_increment_refs
-from reproduce_settings import CODE_VERSION, UNKNOWN_CODE, chain_code
 
 from tkoop.control.learning import ImitationConfig
 from tkoop.errors import TkoopConfigError
+from tkoop.experiment.chains import (
+    loggers_for,
+    runner_for,
+    selected_iteration,
+    track_increment_refs,
+)
 from tkoop.experiment.rows import CHAINS, LABELS, ROWS
+from tkoop.experiment.settings import CODE_VERSION, UNKNOWN_CODE, chain_code
 from tkoop.methods import load_model, model_payload
 from tkoop.render import clip_of, resolve_clip_rows, write_clip
 from tkoop.rl import load_checkpoint, save_checkpoint

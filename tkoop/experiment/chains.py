@@ -11,11 +11,12 @@ import time
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
-from reproduce_settings import stamp_new_chain
 from torchrl.record.loggers import get_logger
 
 from tkoop.errors import TkoopConfigError
+from tkoop.experiment.configs import load_reproduce_config
 from tkoop.experiment.rows import CHAINS, ROWS, Row
+from tkoop.experiment.settings import stamp_new_chain
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
 from tkoop.robots import get_robot_spec
@@ -23,17 +24,6 @@ from tkoop.sharded_tracking import shard_config
 from tkoop.suite import ControlConfig, SuiteRunner, load_suite
 from tkoop.tracking import TrackingConfig
 from tkoop.training import TrainConfig
-
-
-def load_reproduce_config(name: str, overrides: list[str] = ()) -> DictConfig:
-    """The reproduction's config ``name`` (its ``defaults`` merged) with dotted overrides,
-    outside hydra (for the diagnosis recipe and scripts)."""
-    folder = pathlib.Path(__file__).resolve().parent / "config"
-    raw = OmegaConf.load(folder / f"{name}.yaml")
-    parts = [load_reproduce_config(d) for d in raw.pop("defaults", []) if d != "_self_"]
-    cfg = OmegaConf.merge(*parts, raw, OmegaConf.from_dotlist(list(overrides)))
-    cfg.pop("hydra", None)
-    return cfg
 
 
 def suite_of(cfg: DictConfig):
@@ -77,7 +67,7 @@ def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
     ``overrides`` are the settings the run was made with beyond the config's (and narrow it:
     ``rows=[dkrl]`` loads only that chain). Refused, before any work, when the settings
     differ from the run's or a model the rows read is missing: nothing is trained here."""
-    from reproduce_settings import check_settings, earlier_rows
+    from tkoop.experiment.settings import check_settings, earlier_rows
 
     run = pathlib.Path(run).resolve()
     if not (run / "metrics.json").is_file():

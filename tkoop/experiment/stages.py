@@ -13,19 +13,25 @@ import time
 import hydra
 import torch
 from omegaconf import DictConfig
-from reproduce_chains import (
+
+from tkoop.errors import TkoopConfigError
+from tkoop.experiment.chains import (
     chain_learner,
     chains_needed,
     run_world_models,
     suite_of,
 )
-from reproduce_outputs import write_outputs
-from reproduce_ranks import assign_chains, start_ranks, stop_ranks, wait_for_ranks, wait_until
-from reproduce_settings import check_settings, earlier_rows, outputs_lock
-from reproduce_tracking import record_clip, run_tracking
-
-from tkoop.errors import TkoopConfigError
+from tkoop.experiment.outputs import write_outputs
+from tkoop.experiment.ranks import (
+    assign_chains,
+    start_ranks,
+    stop_ranks,
+    wait_for_ranks,
+    wait_until,
+)
+from tkoop.experiment.row_tracking import record_clip, run_tracking
 from tkoop.experiment.rows import CHAINS
+from tkoop.experiment.settings import check_settings, earlier_rows, outputs_lock
 from tkoop.incremental import IncrementalLearner
 from tkoop.render import check_rendering
 from tkoop.training import separate_models_per_rank
@@ -46,7 +52,7 @@ def build_datasets(cfg: DictConfig, root: pathlib.Path) -> None:
 
 def train_chains_on_ranks(cfg: DictConfig, suite, runs: pathlib.Path, rank: int,
                           world: int) -> None:
-    """This rank's share of the chains (``reproduce_ranks``), each trained on this rank
+    """This rank's share of the chains (:mod:`tkoop.experiment.ranks`), each trained on this rank
     alone; returns when every rank is done."""
     chains = chains_needed(cfg)
     iterations = int(cfg.algorithm.max_iterations)
