@@ -257,7 +257,8 @@ def test_a_ppo_training_state_reads_back_into_a_fresh_env(tmp_path, monkeypatch)
 
 def _tracked_checkpoints() -> list[pathlib.Path]:
     try:
-        names = subprocess.run(["git", "ls-files", "checkpoints/*.pt", "results/*.pt"],
+        names = subprocess.run(["git", "ls-files", "checkpoints/*.pt", "results/*.pt",
+                                "lab/checkpoints/*.pt"],
                                cwd=ROOT, capture_output=True, text=True, check=True
                                ).stdout.split()
     except (OSError, subprocess.CalledProcessError):  # not a git checkout

@@ -9,8 +9,7 @@ import pytest
 
 MODULES = ["tkoop.control.mpc", "tkoop.control.condensed", "tkoop.metrics.tracking",
            "tkoop.models.koopman", "tkoop.incremental", "tkoop.data.sampler",
-           "tkoop.envs.kinematics", "tkoop.models.least_squares", "tkoop.experiment.settings",
-           "tkoop.experiment.ranks"]
+           "tkoop.envs.kinematics", "tkoop.models.least_squares", "tkoop.experiment.settings"]
 
 
 @pytest.mark.parametrize("name", MODULES)

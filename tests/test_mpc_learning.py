@@ -172,7 +172,7 @@ def test_dagger_recorder_keeps_the_visited_states_labelled_by_the_expert() -> No
 
     from tkoop.control.learning import DemonstrationRecorder
     from tkoop.errors import TkoopDataError
-    from tkoop.tracking import TrackingConfig, make_tracking_env, track
+    from tkoop.tracking import TrackingConfig, function_controller, make_tracking_env, track
 
     refs = gait_references(noise=0.02, n=3, length=50)
     cfg = TrackingConfig(steps=30, start_index=4, horizon=4)
@@ -186,7 +186,7 @@ def test_dagger_recorder_keeps_the_visited_states_labelled_by_the_expert() -> No
         return action
 
     expert = lambda td: 2.0 * td["state"][:, :12] + 0.5  # a label that depends on the state
-    recorder = DemonstrationRecorder(off_course, expert, action_dim=12)
+    recorder = DemonstrationRecorder(function_controller(off_course), expert, action_dim=12)
     with pytest.raises(TkoopDataError, match="track with this controller first"):
         recorder.demonstrations(torch.full((3,), 30))
     assert recorder.qp_counts() is None

@@ -39,6 +39,8 @@ def _run(out: pathlib.Path, data: pathlib.Path, *extra: str, kill_at: str | None
     if kill_at:
         env["TKOOP_KILL_AT"] = kill_at
     name = ["--config-name", config_name] if config_name else []
+    if "-m" in extra:  # hydra's flags before the overrides
+        name, extra = ["-m", *name], tuple(e for e in extra if e != "-m")
     return subprocess.run([sys.executable, str(ROOT / script), *name,
                            f"out_dir={out}", f"datasets.out_dir={data}",
                            f"hydra.run.dir={out}/hydra", *tiny, *extra],
@@ -429,25 +431,28 @@ def test_mpc_learning_variant_runs_and_clips_its_own_rows(tmp_path, data_dir) ->
     assert (tmp_path / "tracking.mp4").is_file() or (tmp_path / "tracking.gif").is_file()
 
 
-def test_torchrun_spreads_the_chains_and_matches_one_process(tmp_path, data_dir) -> None:
-    """``torchrun --nproc_per_node 2``: rank 1 trains the baseline and the ablation (which
-    waits for rank 0's T(0)); every number equals the one-process run's."""
-    rows = ("rows=[incremental,no_dim_increment,dkuc]", "reference_rows=[]",
-            "protocols=[0.0]")
-    one = _run(tmp_path / "one", data_dir, *rows)
+def test_a_multirun_over_rows_on_the_joblib_launcher_matches_one_process(
+        tmp_path, data_dir) -> None:
+    """``-m`` over two row sets on ``hydra/launcher=joblib`` (two workers at once, one
+    ``out_dir``): the ablation's job waits for Algorithm 1's T(0), each chain is trained
+    once, and the merged rows and chains equal the one-process run's number for number."""
+    rows = ("reference_rows=[]", "protocols=[0.0]")
+    one = _run(tmp_path / "one", data_dir, "rows=[incremental,no_dim_increment,dkuc]", *rows)
     assert one.returncode == 0, one.stderr[-3000:]
-    env = {k: v for k, v in os.environ.items() if k != "TKOOP_KILL_AT"}
-    two = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node",
-         "2", str(ROOT / "recipes/reproduce/reproduce.py"), f"out_dir={tmp_path / 'two'}",
-         f"datasets.out_dir={data_dir}", f"hydra.run.dir={tmp_path / 'two'}/hydra", *TINY,
-         *rows], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
-    assert two.returncode == 0, two.stderr[-3000:]
-    assert "rank 1/2: chains ['dkuc', 'no_dim_increment']" in two.stdout
-    assert "rank 0/2: chains ['incremental']" in two.stdout
+    sweep = _run(tmp_path / "two", data_dir, "-m", "rows=[incremental],[no_dim_increment,dkuc]",
+                 "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+                 f"hydra.sweep.dir={tmp_path}/sweep", *rows)
+    assert sweep.returncode == 0, sweep.stderr[-3000:]
+    assert "Joblib.Parallel(n_jobs=2" in sweep.stdout + sweep.stderr
     a = json.loads((tmp_path / "one" / "metrics.json").read_text())
     b = json.loads((tmp_path / "two" / "metrics.json").read_text())
-    assert _strip(b) == _strip(a)
+    assert list(b["rows"]) == list(a["rows"])  # in table order, whichever job wrote first
+    assert _strip(b["rows"]) == _strip(a["rows"])
+    assert _strip(b["chains"]) == _strip(a["chains"])
+    assert len(b["calls"]) == 2
+    trained = [json.loads((tmp_path / "two" / "runs" / c / "state.json").read_text())
+               for c in ("incremental", "no_dim_increment", "dkuc")]
+    assert [len(t["records"]) for t in trained] == [3, 3, 1]
 
 
 def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, data_dir) -> None:

@@ -7,7 +7,13 @@ from _gait import gait_references as _references
 from tensordict import TensorDict
 
 from tkoop.data.collect import add_reference_noise
-from tkoop.tracking import TrackingConfig, make_tracking_env, replay_controller, track
+from tkoop.tracking import (
+    TrackingConfig,
+    function_controller,
+    make_tracking_env,
+    replay_controller,
+    track,
+)
 
 
 def test_replay_from_the_exact_state_tracks_the_reference() -> None:
@@ -95,7 +101,7 @@ def test_failure_margin_keeps_exactly_that_many_states_after_the_failing_one() -
         return action
 
     env = make_tracking_env("go2", 4, steps=cfg.steps)
-    out = track(env, off_course, refs, cfg, eps_fail=0.16, progress=False)
+    out = track(env, function_controller(off_course), refs, cfg, eps_fail=0.16, progress=False)
     env.close()
     error = _joint_error(out, refs, cfg)
     t_sur = out["per_robot"]["T_sur"]
@@ -122,7 +128,7 @@ def test_an_unstable_simulation_fails_the_robot_and_never_enters_the_data() -> N
         calls["k"] += 1
         return td["ref_action"]
 
-    out = track(env, breaking, refs, cfg, eps_fail=0.16, progress=False)
+    out = track(env, function_controller(breaking), refs, cfg, eps_fail=0.16, progress=False)
     env.close()
     assert out["per_robot"]["T_sur"].tolist() == [30, 8, 30, 30]
     assert out["metrics"]["unstable_share"] == 0.25

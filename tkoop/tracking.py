@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -130,9 +131,43 @@ def _trajectories(env: LeggedEnv, states: torch.Tensor, mj_states: torch.Tensor
                                 as_tensor(kin.quat), qvel[..., 0:3], as_tensor(kin.ang_vel_w))
 
 
+class TrackingController(Protocol):
+    """What :func:`track` drives: the action [N, m] for the tracking TensorDict (``state``,
+    ``reference`` window, ``ref_action``, ``episode_step``, and the per-robot action box
+    ``action_low`` / ``action_high`` when the tracking sets one); ``reset`` before a run;
+    ``qp_counts``: (QP solves, unconverged ones) so far, None without a QP. Every controller
+    here implements it (:class:`mpc_controller`, :class:`ppo_controller`,
+    :data:`replay_controller`); a plain function becomes one through
+    :class:`function_controller`."""
+
+    def __call__(self, td: TensorDict) -> torch.Tensor: ...
+
+    def reset(self) -> None: ...
+
+    def qp_counts(self) -> tuple[int, int] | None: ...
+
+
+class function_controller:  # lower case: used like the function it wraps
+    """A stateless function of the tracking TensorDict as a :class:`TrackingController`."""
+
+    def __init__(self, fn: Callable[[TensorDict], torch.Tensor]) -> None:
+        self.fn = fn
+
+    def __call__(self, td: TensorDict) -> torch.Tensor:
+        return self.fn(td)
+
+    def reset(self) -> None:
+        pass
+
+    def qp_counts(self) -> None:
+        return None
+
+
 class mpc_controller:  # lower case: used like the function it was
-    """An MPC policy as a tracking controller: reads the per-robot action box
-    (``action_low``/``action_high``) when the tracking sets one; picklable."""
+    """An MPC policy (:class:`tkoop.control.policy.KoopmanMPCPolicy` or
+    :class:`tkoop.control.sampling.SamplingMPCPolicy`) as a tracking controller: reads the
+    per-robot action box (``action_low``/``action_high``) when the tracking sets one;
+    picklable."""
 
     def __init__(self, policy) -> None:
         self.policy = policy
@@ -146,9 +181,7 @@ class mpc_controller:  # lower case: used like the function it was
 
     def qp_counts(self) -> tuple[int, int] | None:
         """(QP solves, unconverged ones) so far; None for a controller without a QP."""
-        if not hasattr(self.policy, "qp_solves"):
-            return None
-        return self.policy.qp_solves, self.policy.qp_unconverged
+        return self.policy.qp_counts()
 
 
 def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
@@ -172,8 +205,11 @@ def model_controller(method: str, model: torch.nn.Module, u_min: torch.Tensor,
     return mpc_controller(policy)
 
 
-def replay_controller(td: TensorDict) -> torch.Tensor:
+def _recorded_action(td: TensorDict) -> torch.Tensor:
     return td["ref_action"]
+
+
+replay_controller = function_controller(_recorded_action)  # the reference's own actions
 
 
 class ppo_controller:  # lower case: used like the function it was
@@ -222,6 +258,12 @@ class ppo_controller:  # lower case: used like the function it was
             return self.actor(TensorDict(observation=self.observation(td),
                                          batch_size=td.batch_size))["action"]
 
+    def reset(self) -> None:
+        pass  # a feed-forward actor: nothing to forget between runs
+
+    def qp_counts(self) -> None:
+        return None
+
 
 def increment_mask(t_sur: torch.Tensor, fallen_at: torch.Tensor, unstable_at: torch.Tensor,
                    steps: int, failure_margin: int, cut_at_fall: bool = False) -> torch.Tensor:
@@ -265,7 +307,7 @@ def run_extras(t_sur: torch.Tensor, unstable_at: torch.Tensor, fallen_at: torch.
 
 
 @torch.no_grad()
-def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs: TensorDict,
+def track(env: LeggedEnv, controller: TrackingController, refs: TensorDict,
           cfg: TrackingConfig, eps_fail: float, progress: bool = True) -> dict:
     """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state).
 
@@ -291,9 +333,8 @@ def track(env: LeggedEnv, controller: Callable[[TensorDict], torch.Tensor], refs
     qpos, qvel = start_state(env, refs, cfg.start_index, cfg.reference_key)
     td = env.reset(TensorDict(qpos=qpos, qvel=qvel, command=refs["command"][:, cfg.start_index],
                               batch_size=[n]), set_state=True)
-    if hasattr(controller, "reset"):
-        controller.reset()
-    counts0 = controller.qp_counts() if hasattr(controller, "qp_counts") else None
+    controller.reset()
+    counts0 = controller.qp_counts()
     box = {}
     if cfg.bounds == "reference":  # the authors' clamp: each reference's own action range
         box = {"action_low": refs["action"].amin(1), "action_high": refs["action"].amax(1)}

@@ -35,12 +35,11 @@ the file and sends it to the other ranks, so all resume from the same epoch.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import pathlib
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -101,30 +100,14 @@ class TrainingCollapsed(Exception):
     """Internal: one attempt diverged."""
 
 
-_SEPARATE_MODELS = False  # set by separate_models_per_rank()
-
-
 def distributed_rank() -> tuple[int, int]:
     """(rank, world size) of data-parallel training: those of ``torch.distributed`` when it
-    is initialised, else (0, 1); (0, 1) inside :func:`separate_models_per_rank` too."""
+    is initialised, else (0, 1)."""
     import torch.distributed as dist
 
-    if not _SEPARATE_MODELS and dist.is_available() and dist.is_initialized():
+    if dist.is_available() and dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
     return 0, 1
-
-
-@contextlib.contextmanager
-def separate_models_per_rank() -> Iterator[None]:
-    """Inside, each process trains its own model alone although ``torch.distributed`` is
-    initialised (the reproduction spreads its chains over the ranks and uses the process
-    group only to wait for them), instead of every rank sharing each minibatch."""
-    global _SEPARATE_MODELS
-    previous, _SEPARATE_MODELS = _SEPARATE_MODELS, True
-    try:
-        yield
-    finally:
-        _SEPARATE_MODELS = previous
 
 
 class _Objective(nn.Module):

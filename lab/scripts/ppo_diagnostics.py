@@ -1,6 +1,6 @@
 """Two diagnostics of a symmetry-augmented walking policy, on states it visits itself.
 
-    python lab/scripts/ppo_diagnostics.py checkpoints/ppo/flat-g1/wide-resume/policy.pt
+    python lab/scripts/ppo_diagnostics.py lab/checkpoints/ppo/flat-g1/wide-resume/policy.pt
 
 1. The KL the adaptive learning rate saw before session 21's fix, for an actor that has not
    moved: over the whole augmented batch (collected rows and their mirror images: the

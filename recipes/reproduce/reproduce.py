@@ -4,8 +4,9 @@
     python recipes/reproduce/reproduce.py --config-name flat-go2-small   # ~10 min
     python recipes/reproduce/reproduce.py --config-name flat-go2-paper   # the paper's counts
     python recipes/reproduce/reproduce.py seed=1 out_dir=results/flat-go2/cpu-seed1
-    torchrun --standalone --nproc_per_node 4 recipes/reproduce/reproduce.py \
-        --config-name flat-go2-paper train.device=cuda     # chains spread over 4 GPUs
+    python recipes/reproduce/reproduce.py -m seed=0,1,2 hydra/launcher=joblib \
+        hydra.launcher.n_jobs=2 threads=1                    # three seeds, one job a core
+    python recipes/reproduce/reproduce.py +variant=algorithm1   # Algorithm 1 alone
 
 Stages (each resumable: rerun the same command after an interruption):
 

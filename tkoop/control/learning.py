@@ -144,14 +144,12 @@ class DemonstrationRecorder:
         self.reset()
 
     def reset(self) -> None:
-        if hasattr(self.controller, "reset"):
-            self.controller.reset()
+        self.controller.reset()
         self._steps: list[dict[str, torch.Tensor]] = []
         self._prev: torch.Tensor | None = None
 
     def qp_counts(self) -> tuple[int, int] | None:
-        counts = getattr(self.controller, "qp_counts", None)
-        return counts() if counts is not None else None
+        return self.controller.qp_counts()
 
     def __call__(self, td: TensorDictBase) -> torch.Tensor:
         action = self.controller(td)

@@ -84,6 +84,10 @@ class KoopmanMPCPolicy(nn.Module):
     def qp_unconverged(self) -> int:
         return sum(mpc.unconverged for mpc in self.mpcs)
 
+    def qp_counts(self) -> tuple[int, int]:
+        """(QP solves, unconverged ones) so far."""
+        return self.qp_solves, self.qp_unconverged
+
     def _bounds(self, n: int, u_min: torch.Tensor | None, u_max: torch.Tensor | None
                 ) -> tuple[torch.Tensor, torch.Tensor] | tuple[None, None]:
         """Per-robot boxes (N, m) intersected with the joint-range box, or (None, None)."""

@@ -47,6 +47,10 @@ class SamplingMPCPolicy(nn.Module):
     def reset(self) -> None:
         self._mean = None
 
+    def qp_counts(self) -> None:
+        """No QP: random shooting."""
+        return None
+
     def cost(self, x_bar: torch.Tensor, ref_bar: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
         """(N, K, H, n'), (N, 1, H, n'), (N, K, H, m) -> (N, K)."""
         err = (x_bar - ref_bar).square().sum(-1)  # (N, K, H)

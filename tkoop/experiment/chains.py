@@ -16,7 +16,7 @@ from torchrl.record.loggers import get_logger
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment.configs import load_reproduce_config
 from tkoop.experiment.rows import CHAINS, ROWS, Row
-from tkoop.experiment.settings import stamp_new_chain
+from tkoop.experiment.settings import file_lock, stamp_new_chain
 from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
 from tkoop.robots import get_robot_spec
@@ -200,22 +200,24 @@ def chain_learner(cfg: DictConfig, suite, runs: pathlib.Path, name: str,
 
 def run_world_models(cfg: DictConfig, suite, runs: pathlib.Path, log: bool = True) -> dict:
     """Every chain the rows need, trained or resumed (``log`` false: read back only). An
-    ablation whose rows come without Algorithm 1's (a later sitting) still starts from
+    ablation whose rows come without Algorithm 1's (a later call) still starts from
     Algorithm 1's T(0), trained alone here (later iterations come with its rows) and kept
-    out of the outputs, which hold its whole chain from the earlier sitting."""
+    out of the outputs, which hold its whole chain from the earlier call."""
     learners, shared = {}, {}
     needed = chains_needed(cfg)
     if "incremental" not in needed and any(CHAINS[c].iterate for c in needed):
-        source = chain_learner(cfg, suite, runs, "incremental", {}, log=False)
         start = time.perf_counter()
-        source.run(iterations=1)
+        with file_lock(runs / "incremental"):  # another job may be training it: its state
+            source = chain_learner(cfg, suite, runs, "incremental", {}, log=False)  # read
+            source.run(iterations=1)  # once that job is done
         print(f"stage world models / incremental T(0), shared by the ablations "
               f"({time.perf_counter() - start:.0f} s this call)")
         shared["incremental"] = source
     for name in needed:
-        learner = chain_learner(cfg, suite, runs, name, {**shared, **learners}, log=log)
-        start = time.perf_counter()
-        learner.run()
+        with file_lock(runs / name):  # a job beside this one trains each chain once
+            learner = chain_learner(cfg, suite, runs, name, {**shared, **learners}, log=log)
+            start = time.perf_counter()
+            learner.run()
         print(f"stage world models / {name}: {len(learner.records)} iteration(s) "
               f"({time.perf_counter() - start:.0f} s this call)")
         learners[name] = learner

@@ -154,12 +154,13 @@ def earlier_rows(out: pathlib.Path, runs: pathlib.Path, cfg: DictConfig) -> dict
 
 
 @contextlib.contextmanager
-def outputs_lock(out: pathlib.Path) -> Iterator[None]:
-    """Holds ``out/.outputs.lock`` (``flock``): calls adding rows to one ``out_dir`` at once
-    (two cores, one seed) read and write its tables one after the other, each merging the
-    rows the other wrote; calls sharing a datasets folder build it once."""
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / ".outputs.lock", "w") as handle:
+def file_lock(folder: pathlib.Path) -> Iterator[None]:
+    """Holds ``folder/.lock`` (``flock``) for jobs of one seed running at once (a hydra
+    multirun on the joblib or submitit launcher): they build a datasets folder once, train
+    each chain once (an ablation waits for Algorithm 1's T(0)), and read and write one
+    ``out_dir``'s tables one after the other, each merging the rows the other wrote."""
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".lock", "w") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX)
         try:
             yield

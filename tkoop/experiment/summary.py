@@ -59,7 +59,7 @@ WITHIN = 10.0  # the suites' target: Ours' T_sur within 10 steps of the paper's,
 PROTOCOLS = {"0.0": "plain", "0.5": "push 0.5", "1.0": "push 1.0", "2.0": "push 2.0"}
 
 
-def _mean_sd(values: list[float]) -> str:
+def mean_sd(values: list[float]) -> str:
     if not values:
         return ""
     if len(values) == 1:
@@ -164,9 +164,9 @@ def summarize(folder: pathlib.Path) -> str:
                      if m else "" for m in per_seed]
             present = [m for m in per_seed if m]
             ref = paper.get(row) if protocol == "0.0" else None
-            lines.append([label, name, *cells, _mean_sd([m["T_sur"] for m in present]),
+            lines.append([label, name, *cells, mean_sd([m["T_sur"] for m in present]),
                           f"{statistics.mean(m['E_JrPE'] for m in present):.4f}",
-                          _mean_sd([m["E_JrAE"] for m in present]),
+                          mean_sd([m["E_JrAE"] for m in present]),
                           *((f"{ref[2]:.1f}", f"{ref[0]:.4f}", f"{ref[1]:.1f}") if ref
                             else ("", "", ""))])
     md += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

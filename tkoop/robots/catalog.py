@@ -186,7 +186,7 @@ G1_ISAACLAB = G1.with_gains(
     source="gains: IsaacLab G1_CFG (the 37-DoF G1: hip yaw/roll 150, hip pitch/knee/torso 200, "
            "kd 5; feet 20, kd 2; arms 40, kd 10; its torso gains on the 23-DoF waist yaw); "
            "pose: unitree_rl_mjlab G1-23 default; torque limits: Menagerie actuatorfrcrange. "
-           "Flat-G1's gains, by the 3M-step pilots (checkpoints/ppo/flat-g1): "
+           "Flat-G1's gains, by the 3M-step pilots (lab/checkpoints/ppo/flat-g1): "
            "fall rate 0.00074 a step against the stiff g1's 0.0064, tracking 0.755 against "
            "0.659",
     display_name="Unitree G1 (23 DoF, IsaacLab gains)", stands_on_pd=False)

@@ -14,7 +14,7 @@ env:
       dof_torques_l2: -2.5e-5
       action_rate_l2: -0.04    # IsaacLab's -0.01 on actions / 0.5^2 on joint targets
     clip_nonnegative: true     # Two starts failed, kept in
-                               # checkpoints/ppo/flat-anymal-d/failed-starts/: (1) with this clip at 0
+                               # lab/checkpoints/ppo/flat-anymal-d/failed-starts/: (1) with this clip at 0
                                # (legged_gym) ANYmal's random 0.5 rad targets cost dof_acc 0.65
                                # and ang_vel_xy 0.51 a step (Go2: 0.02, 0.06) against 0.45 of
                                # tracking, so the reward was ~0 (3e-5 a step) and tracking
@@ -25,8 +25,8 @@ env:
 policy:
   action_scale: 0.5            # IsaacLab base JointPositionActionCfg
   init_std: 0.5                # ours (IsaacLab 1.0): targets' std 0.25 rad at the start, as
-                               # Go2's; at 0.5 rad the clipped reward was 0 (checkpoints/ppo/
-                               # flat-anymal-d/README.md: A/B of 0.5 vs 0.25 on 60 iterations)
+                               # Go2's; at 0.5 rad the clipped reward was 0 (lab/checkpoints/
+                               # ppo/flat-anymal-d/HISTORY.md: A/B of 0.5 vs 0.25 on 60 iterations)
 loss:
   entropy_coeff: 0.005         # IsaacLab AnymalDFlatPPORunnerCfg
 logger:

@@ -1,5 +1,5 @@
 # Flat-G1's second follow-up, fixed on 2026-12-20 after the 65M judgment and the
-# diagnosis in checkpoints/ppo/flat-g1/README.md ("The pinned learning rate"), before any
+# diagnosis in lab/checkpoints/ppo/flat-g1/HISTORY.md ("The pinned learning rate"), before any
 # iteration with the fix ran. The adaptive learning rate followed a KL that included the
 # mirror images of the augmented minibatches, where it measures the policy's asymmetry
 # (0.0234 for the 65M policy with no update at all, above the 2 desired_kl = 0.02 that

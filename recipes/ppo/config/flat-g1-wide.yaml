@@ -3,12 +3,12 @@
 # steps on 256 random commands, v_x MAE <= 0.25 m/s; recipes/ppo/evaluate.py). The flat-g1
 # run plateaued with its command curriculum at 0.6 of the final range from iteration 1193
 # on (tracking term about 0.69 against the 0.8 that widens it), while the evaluation draws
-# from the whole range (checkpoints/ppo/flat-g1/README.md). One change: the same run
+# from the whole range (lab/checkpoints/ppo/flat-g1/HISTORY.md). One change: the same run
 # continues (its 50M last.pt: actor, critic, optimiser, adaptive lr, rng) for 15M more steps
 # on the whole command range (no curriculum). Judged once, at 65M steps, on the same bar:
 #
 #   python recipes/ppo/train.py --config-name flat-g1-wide threads=1 \
-#       checkpoint.resume_from=checkpoints/ppo/flat-g1/resume/last.pt \
+#       checkpoint.resume_from=lab/checkpoints/ppo/flat-g1/resume/last.pt \
 #       hydra.run.dir=runs/ppo/flat-g1-wide/hydra
 #   python recipes/ppo/evaluate.py --checkpoint runs/ppo/flat-g1-wide/policy.pt [--standing]
 defaults:

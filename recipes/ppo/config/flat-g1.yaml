@@ -5,7 +5,7 @@
 # apart, sin/cos in the observation) with unitree_rl_gym's contact (+0.18) and swing-height
 # (-20, 0.08 m) rewards, and the flat-go2 velocity-tracking terms. Gains: IsaacLab's G1_CFG
 # (spec g1_isaaclab: hip yaw/roll 150, hip pitch/knee/waist 200, ankle 20, arms 40), taken
-# by the gains pilots (checkpoints/ppo/flat-g1/README.md: at 3M steps fall
+# by the gains pilots (lab/checkpoints/ppo/flat-g1/HISTORY.md: at 3M steps fall
 # rate 0.00074 a step against the stiff g1's 0.0064, tracking 0.755 against 0.659). The
 # suite's policy (checkpoints/ppo/flat-g1/policy.pt) is this config's run continued to 80M
 # steps with the KL fix (flat-g1-kl, judged once at 80M; the README there has the history).

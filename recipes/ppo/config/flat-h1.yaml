@@ -5,8 +5,8 @@
 # apart, sin/cos in the observation) with unitree_rl_gym's contact (+0.18) and swing-height
 # (-20, 0.08 m) rewards, and the flat-go2 velocity-tracking terms. Gains: the spec's stiff
 # servos (kp 800 legs / 400 torso and arms, Playground), not IsaacLab's (hips 150, knee 200,
-# ankle 20): kept by the gains pilot (checkpoints/ppo/flat-h1/README.md: fall
-# rate 0.00028 against h1_isaaclab's 0.0038 a step at 3M steps), resumed from pilot-stiff/
+# ankle 20): kept by the gains pilot (lab/checkpoints/ppo/flat-h1/HISTORY.md: fall
+# rate 0.00028 against h1_isaaclab's 0.0038 a step at 3M steps), resumed from its pilot-stiff/
 # to the 50M budget. Result: it met the bar at 50M, survival
 # 1.000 [0.985, 1.000], v_x MAE 0.074 [0.071, 0.076] m/s: checkpoints/ppo/flat-h1/.
 # Judged once at 50M (fixed 2026-12-20, before the 50M evaluation): the issue's
