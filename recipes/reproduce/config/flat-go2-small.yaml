@@ -1,11 +1,14 @@
 # Flat-Unitree-Go2 at a small scale (the README's main job): Algorithm 1 with one increment,
-# its T(0), DKUC and the replay row, plain protocol and the strongest push, in about
-# 12 minutes on 2 CPU cores from the committed walking policy (plus the install).
-# Counts: D(0) 2048 x 100 steps, R 256 references (128 held out for evaluation, 128 feeding
-# D_incre), J = 24 then 19 epochs (the CPU scale's former schedule, kept here for the
-# 15-minute budget; the CPU scale now runs the authors' 50/40/30), one increment. The method,
-# model sizes (n(0) = 384, delta_n = 100, H = 16) and controller are those of the CPU scale
-# (flat-go2.yaml).
+# its T(0), DKUC and the replay row, plain protocol and the strongest push, within 15
+# minutes on 2 CPU cores from the committed walking policy, install included.
+# The CPU scale's method, model sizes (n(0) = 384, delta_n = 100, H = 16), controller and
+# the authors' epochs (50 for T(0) and DKUC, 40 for T(1)); fewer counts, chosen so that D_incre
+# weighs in D(1) about as it does at the CPU scale (there about a third, here about half):
+# D(0) 512 x 100 steps [CPU scale 4096], R 384 references [1024]: 128 held out for
+# evaluation [512], 256 feeding D_incre from offset 0 [512 from offsets 0 and 150]; one
+# increment [two]. Chosen by the main-job pilot (lab/pilots/main-job/plan.md) under a rule
+# fixed before it ran; the former small scale (D(0) 2048, 128 increment references, epochs
+# 24/19) lowered the increment-window T_sur (179.6 -> 163.5), so Ours was its T(0).
 defaults:
   - flat-go2
   - _self_
@@ -14,8 +17,8 @@ out_dir: results/${suite}/${scale}
 datasets:
   config_name: flat-go2
   out_dir: data/${suite}/${scale}
-  overrides: [initial.num_trajectories=2048, references.num_trajectories=256,
-              references.num_envs=256, scale=small]
+  overrides: [initial.num_trajectories=512, references.num_trajectories=384,
+              references.num_envs=384, scale=small]
 rows: [incremental, incremental_t0, dkuc]
 reference_rows: [replay]
 protocols: [0.0, 2.0]
@@ -24,4 +27,6 @@ increment_offsets: [0]
 algorithm:
   max_iterations: 1
 train:
-  epochs: [24, 19, 14]       # not the CPU scale's 50/40/30: the main job's time budget
+  epochs: [50, 40]           # the authors' Go2 schedule (the CPU scale's 50/40/30)
+clip:
+  references: 1              # the first held-out reference, plain and under the push
