@@ -75,6 +75,8 @@ def finished_run(tmp_path: pathlib.Path) -> pathlib.Path:
     """A finished reproduction in ``tmp_path / "out"`` made with seed 99."""
     out = tmp_path / "out"
     (out / "runs" / "incremental" / "models").mkdir(parents=True)
+    (out / "rows").mkdir()
+    (out / "rows" / "dkuc.json").write_text(json.dumps({"settings": {"seed": 99}, "row": {}}))
     (out / "metrics.json").write_text(json.dumps({"settings": {"seed": 99}, "rows": {}}))
     (out / "runs" / "settings.json").write_text(json.dumps({"seed": 99}))
     (out / "runs" / "incremental" / "models" / "T0.pt").write_bytes(b"model bytes")

@@ -1,4 +1,6 @@
-"""The code passes the project's pinned lint rules (``[tool.ruff.lint]`` in pyproject.toml)."""
+"""The code passes the project's lint: the hooks of ``.pre-commit-config.yaml`` (ruff with the
+pinned rules of ``[tool.ruff.lint]`` in pyproject.toml, no unsafe checkpoint loading, no
+trailing whitespace) on every tracked file, as ``pre-commit run --all-files`` runs them."""
 
 from __future__ import annotations
 
@@ -7,12 +9,18 @@ import subprocess
 import sys
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-CHECKED = ["tkoop", "recipes", "tests", "benchmarks", "examples", "scripts"]
 
 
-def test_ruff_finds_nothing() -> None:
-    out = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", *CHECKED],
-                         cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
-    assert "No module named ruff" not in out.stderr, \
-        "ruff is missing: pip install -e '.[test]' (or source scripts/setup_env.sh)"
+def test_the_pre_commit_hooks_pass_on_every_file(tmp_path) -> None:
+    if not (ROOT / ".git").exists():  # pre-commit reads the files git tracks
+        import pytest
+
+        pytest.skip("not a git checkout")
+    env = {"PRE_COMMIT_HOME": str(tmp_path / "cache"), "PATH": str(pathlib.Path(
+        sys.executable).parent) + ":/usr/bin:/bin", "HOME": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-m", "pre_commit", "run", "--all-files",
+                          "--show-diff-on-failure"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600, check=False, env=env)
+    assert "No module named pre_commit" not in out.stderr, \
+        "pre-commit is missing: pip install -e '.[test]' (or source scripts/setup_env.sh)"
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]

@@ -16,6 +16,7 @@ import sys
 import pytest
 
 from tkoop.data import file_sha256
+from tkoop.experiment.outputs import write_tables
 from tkoop.render import load_clips
 from tkoop.rl import load_checkpoint
 
@@ -128,6 +129,15 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
                                                 "replay (reference actions)"]
     assert clips[0].num_references == 2 and clips[0].steps == 60
     assert "stage_seconds" in metrics and "clip" in metrics["stage_seconds"]
+    # one result file a row and a chain; the tables are a pure function of them
+    assert {p.stem for p in (tmp_path / "rows").glob("*.json")} == set(rows)
+    assert {p.stem for p in (tmp_path / "chains").glob("*.json")} == set(chains)
+    tables = {name: (tmp_path / name).read_text()
+              for name in ("table.md", "kstep.md", "iterations.md", "metrics.json")}
+    for name in tables:
+        (tmp_path / name).unlink()
+    write_tables(tmp_path)
+    assert {name: (tmp_path / name).read_text() for name in tables} == tables
     logs = list((tmp_path / "runs" / "incremental" / "logs").rglob("*.csv"))
     assert logs, "the CSV log of the incremental run is missing"
 
@@ -217,10 +227,11 @@ def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
                      "protocols=[0.0]")
     assert more_rows.returncode == 0, more_rows.stderr[-2000:]
     # a finished run whose model file is corrupt, where a call must read it (its row's
-    # tracking cache gone): refused by name, every other file kept
+    # result and tracking cache gone): refused by name, every other file kept
     model = tmp_path / "runs" / "nndm" / "models" / "T0.pt"
     model.write_bytes(model.read_bytes()[:1000])
     (tmp_path / "runs" / "tracking" / "nndm-T0.pt").unlink()
+    (tmp_path / "rows" / "nndm.json").unlink()
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and
               "hydra" not in p.parts and "logs" not in p.parts}
     corrupt = _run(tmp_path, data_dir, *small)
@@ -480,18 +491,18 @@ def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, da
     assert run.returncode != 0 and "tracking_shards.references_per_shard" in run.stderr
 
 
-def test_a_later_sitting_adds_rows_without_the_earlier_models(tmp_path, data_dir) -> None:
-    """A row added with a fresh runs dir (another sitting, another machine) joins the rows
+def test_a_later_call_adds_rows_without_the_earlier_models(tmp_path, data_dir) -> None:
+    """A row added with a fresh runs dir (a later call, another machine) joins the rows
     already in out_dir; their numbers and iteration lines stay; other settings, or rows
     whose settings were never recorded, are refused before any work."""
     out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
-    first = _run(out, data_dir, "rows=[dkuc]", *common, f"runs_dir={tmp_path}/sitting1")
+    first = _run(out, data_dir, "rows=[dkuc]", *common, f"runs_dir={tmp_path}/call1")
     assert first.returncode == 0, first.stderr[-3000:]
     a = json.loads((out / "metrics.json").read_text())
-    second = _run(out, data_dir, "rows=[dkac]", *common, f"runs_dir={tmp_path}/sitting2")
+    second = _run(out, data_dir, "rows=[dkac]", *common, f"runs_dir={tmp_path}/call2")
     assert second.returncode == 0, second.stderr[-3000:]
     b = json.loads((out / "metrics.json").read_text())
-    assert list(b["rows"]) == ["dkac", "dkuc"]  # the tables' order, not the sittings'
+    assert list(b["rows"]) == ["dkac", "dkuc"]  # the tables' order, not the calls'
     assert b["rows"]["dkuc"] == a["rows"]["dkuc"] and b["chains"]["dkuc"] == a["chains"]["dkuc"]
     assert [c["rows"] for c in b["calls"]] == [["dkuc"], ["dkac"]]
     assert b["settings"] == a["settings"] and b["settings"]["model"]["hidden"] == 32
@@ -500,24 +511,26 @@ def test_a_later_sitting_adds_rows_without_the_earlier_models(tmp_path, data_dir
     with open(out / "iterations.csv") as handle:
         assert [line.split(",")[0] for line in handle.read().splitlines()[1:]] == ["dkac",
                                                                                  "dkuc"]
-    examples = json.loads((out / "tracking_example.json").read_text())
-    assert set(examples["rows"]) == {"dkuc", "dkac"}
-    assert len(examples["reference"]) == len(examples["rows"]["dkuc"]) == 60
+    dkuc = json.loads((out / "rows" / "dkuc.json").read_text())
+    assert len(dkuc["reference"]) == len(dkuc["example"]) == 60  # tracking.png's joints
+    assert dkuc["row"] == a["rows"]["dkuc"]  # written once, by the first call
+    again = _run(out, data_dir, "rows=[dkuc]", *common, f"runs_dir={tmp_path}/call1")
+    assert again.returncode == 0 and "rows ['dkuc']: results exist" in again.stdout
     refused = _run(out, data_dir, "rows=[nndm]", *common, "model.gamma=0.9",
-                   f"runs_dir={tmp_path}/sitting3")
+                   f"runs_dir={tmp_path}/call3")
     assert refused.returncode != 0 and "model.gamma differ" in refused.stderr
-    assert not (tmp_path / "sitting3").exists()
-    legacy = {k: v for k, v in b.items() if k != "settings"}
-    (out / "metrics.json").write_text(json.dumps(legacy))
-    refused = _run(out, data_dir, "rows=[nndm]", *common, f"runs_dir={tmp_path}/sitting4")
-    assert refused.returncode != 0
-    assert "before their settings were recorded" in refused.stderr
-    assert json.loads((out / "metrics.json").read_text()) == legacy  # nothing overwritten
+    assert not (tmp_path / "call3").exists()
+    (tmp_path / "other").mkdir()  # tables without result files: another layout, refused
+    (tmp_path / "other" / "metrics.json").write_text(json.dumps(b))
+    refused = _run(tmp_path / "other", data_dir, "rows=[nndm]", *common,
+                   f"runs_dir={tmp_path}/call4")
+    assert refused.returncode != 0 and "no result files" in refused.stderr
+    assert json.loads((tmp_path / "other" / "metrics.json").read_text()) == b
 
 
-def test_an_ablation_in_a_later_sitting_starts_from_the_same_t0(tmp_path, data_dir) -> None:
+def test_an_ablation_in_a_later_call_starts_from_the_same_t0(tmp_path, data_dir) -> None:
     """Without Algorithm 1's runs, an ablation row retrains Algorithm 1's T(0) alone (not
-    its whole chain), which equals the earlier sitting's; the tables keep that sitting's
+    its whole chain), which equals the earlier call's; the tables keep that call's
     whole chain."""
     out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
     first = _run(out, data_dir, "rows=[incremental]", *common, f"runs_dir={tmp_path}/one")
@@ -542,7 +555,8 @@ def test_an_ablation_in_a_later_sitting_starts_from_the_same_t0(tmp_path, data_d
 
 
 def test_two_calls_at_once_into_one_out_dir_keep_both_rows(tmp_path, data_dir) -> None:
-    """Rows of one seed on two cores: each call merges the other's rows when it writes."""
+    """Rows of one seed on two cores: each call writes its own row's result file and
+    remakes the tables from both."""
     out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
     env = {k: v for k, v in os.environ.items() if k != "TKOOP_KILL_AT"}
     calls = [subprocess.Popen([sys.executable, str(ROOT / "recipes/reproduce/reproduce.py"),
@@ -556,5 +570,4 @@ def test_two_calls_at_once_into_one_out_dir_keep_both_rows(tmp_path, data_dir) -
         assert call.returncode == 0, err[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     assert set(metrics["rows"]) == {"dkuc", "dkac"} and len(metrics["calls"]) == 2
-    assert set(json.loads((out / "tracking_example.json").read_text())["rows"]) == {
-        "dkuc", "dkac"}
+    assert {p.stem for p in (out / "rows").glob("*.json")} == {"dkuc", "dkac"}

@@ -46,12 +46,12 @@ def check_inputs(cfg: DictConfig) -> None:
     other settings, and the walking policy where the datasets still have to be built from
     it or the ppo row runs it."""
     check_config(cfg, ReproduceConfig)
-    from tkoop.experiment.settings import check_settings, earlier_rows
+    from tkoop.experiment.settings import check_settings, finished_rows
 
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = pathlib.Path(hydra.utils.to_absolute_path(cfg.runs_dir)) if cfg.get("runs_dir") \
         else out / "runs"
-    earlier_rows(out, runs, cfg)  # tables and models made with other settings: refused
+    finished_rows(out, cfg)  # results and models made with other settings: refused
     check_settings(cfg, runs, write=False)
     data = pathlib.Path(hydra.utils.to_absolute_path(cfg.datasets.out_dir))
     built = all((data / k / "metadata.json").is_file() for k in ("initial", "references"))

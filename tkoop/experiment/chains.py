@@ -67,7 +67,7 @@ def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
     ``overrides`` are the settings the run was made with beyond the config's (and narrow it:
     ``rows=[dkrl]`` loads only that chain). Refused, before any work, when the settings
     differ from the run's or a model the rows read is missing: nothing is trained here."""
-    from tkoop.experiment.settings import check_settings, earlier_rows
+    from tkoop.experiment.settings import check_settings, finished_rows
 
     run = pathlib.Path(run).resolve()
     if not (run / "metrics.json").is_file():
@@ -77,7 +77,7 @@ def load_finished_run(run: pathlib.Path, config: str, overrides: list[str] = (),
     cfg = load_reproduce_config(config, [f"seed={seed}", f"out_dir={run}", "progress=false",
                                          f"threads={threads}", *overrides])
     runs = pathlib.Path(cfg.runs_dir).resolve() if cfg.get("runs_dir") else run / "runs"
-    earlier_rows(run, runs, cfg)  # refuses a metrics.json made with other settings
+    finished_rows(run, cfg)  # refuses results made with other settings
     check_settings(cfg, runs, write=False)  # and a runs/ made with other settings
     needed = chains_needed(cfg)
     if any(CHAINS[c].iterate for c in needed) and "incremental" not in needed:

@@ -1,7 +1,7 @@
 """Two reproductions side by side, row by row and seed by seed (one change between them);
 ``recipes/reproduce/compare.py`` is its command line:
 
-    python recipes/reproduce/compare.py results/flat-go2/archive/cpu-epochs-24-19-14 \\
+    python recipes/reproduce/compare.py lab/results/flat-go2/archive/cpu-epochs-24-19-14 \\
         results/flat-go2/cpu
 
 Reads ``seed*/metrics.json`` of both folders and writes ``comparison.md`` and

@@ -1,17 +1,22 @@
-"""The reproduction's outputs: tables, figures, ``metrics.json`` and ``iterations.md``."""
+"""The reproduction's outputs: one result file per row and per chain, written once by the
+job that made it, and the tables and figures of a run folder as pure functions of those
+files (``table``, ``kstep``, ``tracking.png``, ``iterations``, ``metrics.json``)."""
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 import pathlib
+import time
 
 import torch
 from omegaconf import DictConfig
 
 from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
+from tkoop.errors import TkoopConfigError
 from tkoop.experiment.rows import CHAINS, LABELS, ROWS
-from tkoop.experiment.settings import UNKNOWN_CODE, result_settings
+from tkoop.experiment.settings import UNKNOWN_CODE, file_lock, result_settings
 from tkoop.reporting import (
     plot_joint_tracking,
     plot_kstep,
@@ -21,15 +26,31 @@ from tkoop.reporting import (
 from tkoop.suite import HeldOutEvaluation
 
 
+def run_meta(cfg: DictConfig, suite) -> dict:
+    """What every result file of a run repeats: the suite, scale, seed, robot, terrain,
+    eps_fail, reference counts and the settings its numbers depend on."""
+    return {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
+            "robot": suite.robot, "terrain": suite.terrain, "eps_fail": suite.eps_fail,
+            "eval_references": int(suite.eval_refs.shape[0]),
+            "increment_windows": int(suite.increment_refs.shape[0]),
+            "settings": result_settings(cfg)}
+
+
+def row_result_path(out: pathlib.Path, row: str) -> pathlib.Path:
+    return out / "rows" / f"{row}.json"
+
+
 def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, results: dict,
-                  stage_seconds: dict, earlier: dict | None = None) -> None:
-    """Every table and figure of ``out`` from this call's ``results`` and the rows of an
-    earlier sitting (``earlier``: its ``metrics.json``, checked by
-    :func:`tkoop.experiment.settings.earlier_rows`) that this call did not recompute."""
-    earlier = earlier or {}
-    title = f"{cfg.suite} ({cfg.scale} scale, seed {cfg.seed}, {suite.eval_refs.shape[0]} " \
-            f"held-out refs, eps_fail {suite.eps_fail})"
-    rows = {}
+                  stage_seconds: dict) -> None:
+    """This job's results, each in a file of its own, written once: ``rows/<row>.json`` per
+    row tracked (its metrics, E_pre, selected iteration, the first reference's joints for
+    ``tracking.png``, the job's stage seconds) and ``chains/<chain>.json`` per chain
+    (its summary and every iteration's line). Then every table and figure of ``out``,
+    remade from all the result files there (:func:`write_tables`), whichever job wrote
+    them."""
+    meta = run_meta(cfg, suite)
+    job = {"id": f"{time.time_ns()}-{os.getpid()}", "rows": list(results),
+           "stage_seconds": stage_seconds}
     for row, r in results.items():
         entry = {"label": LABELS[row], "tracking": r["eval"],
                  "increment_tracking": r.get("increment"),
@@ -38,12 +59,76 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
             record = learners[r["chain"]].records[r["iteration"]]
             entry.update(chain=r["chain"], selected_iteration=r["iteration"],
                          latent_dim=record.latent_dim, E_pre=r["E_pre"])
-        rows[row] = entry
-    report_recomputed(earlier.get("rows", {}), rows)
-    rows = in_table_order({**earlier.get("rows", {}), **rows})
-    chains = {name: chain_summary(learner) for name, learner in learners.items()}
-    chains = {**earlier.get("chains", {}), **chains}
+        measured, reference = r["example"]
+        write_once(row_result_path(out, row), {**meta, "job": job, "row": entry,
+                                               "example": _rounded(measured),
+                                               "reference": _rounded(reference)})
+    for name, learner in learners.items():
+        write_once(out / "chains" / f"{name}.json",
+                   {**meta, "summary": chain_summary(learner),
+                    "iterations": iteration_lines(list(cfg.ks), name, learner)})
+    with file_lock(out):  # jobs of one out_dir finishing at once: one remakes after another
+        write_tables(out)
+    if cfg.wandb.enabled:
+        log_rows(cfg, out, {row: json.loads(row_result_path(out, row).read_text())["row"]
+                            for row in results})
 
+
+def write_once(path: pathlib.Path, payload: dict) -> None:
+    """A result file is written by the job that made it and never rewritten: a job whose
+    result exists leaves it (and says so when its own numbers differ, e.g. another
+    machine); delete the file to make it again."""
+    if path.is_file():
+        old = json.loads(path.read_text())
+        before, now = _plain_T_sur(old), _plain_T_sur(payload)
+        if before != now:
+            print(f"warning: {path} exists (held-out T_sur {before}); this job's {now} is "
+                  f"not written: delete the file to replace it")
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, payload, indent=None if "example" in payload else 1)
+
+
+def _plain_T_sur(payload: dict) -> float | None:
+    if "row" in payload:
+        return payload["row"]["tracking"].get("0.0", {}).get("T_sur")
+    return payload["summary"].get("eval_T_sur", [None])[-1]
+
+
+def _rounded(steps: torch.Tensor) -> list[list[float]]:
+    return [[round(float(v), 4) for v in step] for step in steps]
+
+
+def read_results(out: pathlib.Path) -> tuple[dict, dict, dict]:
+    """(meta, rows, chains) of ``out``'s result files: ``rows[row]`` (in table order) and
+    ``chains[name]`` as written by :func:`write_outputs`; meta from the first row's file.
+    Files made with other settings than the first's are refused (one ``out_dir``, one run)."""
+    rows = {p.stem: json.loads(p.read_text()) for p in sorted((out / "rows").glob("*.json"))}
+    chains = {p.stem: json.loads(p.read_text())
+              for p in sorted((out / "chains").glob("*.json"))}
+    if not rows:
+        raise TkoopConfigError(f"{out} holds no result files (rows/*.json): run the "
+                               f"reproduction into it first")
+    first = next(iter(rows.values()))
+    for name, payload in [*rows.items(), *chains.items()]:
+        if payload["settings"] != first["settings"]:
+            raise TkoopConfigError(f"{out}: {name}'s result was made with other settings than "
+                                   f"{next(iter(rows))}'s; one out_dir holds one run")
+    meta = {k: v for k, v in first.items() if k not in ("job", "row", "example", "reference")}
+    return meta, in_table_order(rows), {n: chains[n] for n in CHAINS if n in chains}
+
+
+def write_tables(out: pathlib.Path) -> dict:
+    """Every table and figure of ``out``, a pure function of its result files: ``table``
+    (every row and protocol with 95 % intervals), ``kstep`` (E_pre(k), table and figure),
+    ``tracking.png`` (the first held-out reference), ``iterations`` (every chain's every
+    iteration: Table 2 at equal iteration counts) and ``metrics.json``, their index, which
+    the summaries and comparisons read. Returns that index."""
+    meta, results, chains = read_results(out)
+    ks = list(meta["settings"]["ks"])
+    title = f"{meta['suite']} ({meta['scale']} scale, seed {meta['seed']}, " \
+            f"{meta['eval_references']} held-out refs, eps_fail {meta['eps_fail']})"
+    rows = {row: r["row"] for row, r in results.items()}
     table = {row: {f"held-out, push {p}" if float(p) else "held-out, plain": m
                    for p, m in r["tracking"].items()} for row, r in rows.items()}
     for row, r in rows.items():
@@ -51,22 +136,23 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
             table[row]["increment refs, plain"] = r["increment_tracking"]
     write_tracking_table(table, out / "table", f"Tracking of R-hat, {title}", LABELS)
     epre = {row: r["E_pre"] for row, r in rows.items() if r.get("E_pre")}
-    write_kstep_table(epre, list(cfg.ks), out / "kstep",
+    write_kstep_table(epre, ks, out / "kstep",
                       f"k-step prediction error on held-out D(0), {title}", LABELS)
-    plot_kstep(epre, list(cfg.ks), out / "kstep.png", f"E_pre(k), {title}", LABELS)
-    examples = write_examples(out / "tracking_example.json", results, keep=rows)
-    plot_joint_tracking(in_table_order(examples), out / "tracking.png", title, labels=LABELS)
-    write_iterations(cfg, out, learners, title, keep=bool(earlier))
-    calls = earlier.get("calls", []) + [{"rows": list(results), "stage_seconds": stage_seconds}]
-    metrics = {"suite": cfg.suite, "scale": cfg.scale, "seed": int(cfg.seed),
-               "robot": suite.robot, "terrain": suite.terrain, "eps_fail": suite.eps_fail,
-               "eval_references": int(suite.eval_refs.shape[0]),
-               "increment_windows": int(suite.increment_refs.shape[0]),
-               "stage_seconds": stage_seconds, "calls": calls,
-               "settings": result_settings(cfg), "rows": rows, "chains": chains}
+    plot_kstep(epre, ks, out / "kstep.png", f"E_pre(k), {title}", LABELS)
+    examples = {row: (torch.tensor(r["example"]), torch.tensor(r["reference"]))
+                for row, r in results.items() if r.get("example")}
+    plot_joint_tracking(examples, out / "tracking.png", title, labels=LABELS)
+    write_iterations(out, ks, chains, title)
+    jobs = sorted({r["job"]["id"]: r["job"] for r in results.values()}.values(),
+                  key=lambda j: j["id"])
+    metrics = {**{k: v for k, v in meta.items() if k != "settings"},
+               "stage_seconds": jobs[-1]["stage_seconds"],
+               "calls": [{"rows": j["rows"], "stage_seconds": j["stage_seconds"]}
+                         for j in jobs],
+               "settings": meta["settings"], "rows": rows,
+               "chains": {name: c["summary"] for name, c in chains.items()}}
     write_json_atomic(out / "metrics.json", metrics)
-    if cfg.wandb.enabled:
-        log_rows(cfg, out, rows)
+    return metrics
 
 
 ROW_METRICS = ("T_sur", "T_sur_or_fall", "fall_share", "E_JrPE", "E_JrAE", "E_RPE", "E_ROE")
@@ -100,20 +186,9 @@ def log_rows(cfg: DictConfig, out: pathlib.Path, rows: dict) -> None:
 
 def in_table_order(rows: dict) -> dict:
     """``rows`` in the order of :data:`ROWS` (Algorithm 1, its ablations, the baselines,
-    the reference rows), whichever sitting made them."""
+    the reference rows), whichever job made them."""
     order = list(ROWS)
     return {row: rows[row] for row in sorted(rows, key=order.index)}
-
-
-def report_recomputed(earlier: dict, rows: dict) -> None:
-    """Prints the rows this call recomputed whose plain T_sur differs from the earlier
-    sitting's (same settings, so a difference is non-determinism, e.g. another machine)."""
-    for row in sorted(set(earlier) & set(rows)):
-        before, now = earlier[row]["tracking"].get("0.0"), rows[row]["tracking"].get("0.0")
-        if before and now and before["T_sur"] != now["T_sur"]:
-            print(f"warning: row {row} recomputed with the same settings gives held-out "
-                  f"T_sur {now['T_sur']:.2f}, the earlier sitting {before['T_sur']:.2f}; the "
-                  f"tables now hold this call's")
 
 
 def chain_summary(learner) -> dict:
@@ -126,49 +201,34 @@ def chain_summary(learner) -> dict:
             "train_seconds": sum(x.seconds for x in learner.records)}
 
 
-def write_examples(path: pathlib.Path, results: dict, keep: dict) -> dict:
-    """``tracking.png``'s data: each row's joint positions [T, J] on the first held-out
-    reference and the reference's, kept across sittings in ``path`` (4 decimals, rad) for
-    the rows in ``keep``."""
-    saved = json.loads(path.read_text()) if path.is_file() else {"rows": {}}
-    saved["rows"] = {row: m for row, m in saved["rows"].items() if row in keep}
-    for row, r in results.items():
-        measured, reference = r["example"]
-        saved["rows"][row] = [[round(float(v), 4) for v in step] for step in measured]
-        saved["reference"] = [[round(float(v), 4) for v in step] for step in reference]
-    write_json_atomic(path, saved, indent=None)
-    reference = torch.tensor(saved["reference"])
-    return {row: (torch.tensor(m), reference) for row, m in saved["rows"].items()}
+ITERATION_HEADER = ["chain", "iteration", "latent_dim", "dataset_steps", "epochs",
+                    "final_loss", "increment_T_sur", "increment_T_sur_ci", "eval_T_sur",
+                    "eval_T_sur_ci", "eval_E_JrPE", "eval_E_JrAE"]
 
 
-def write_iterations(cfg: DictConfig, out: pathlib.Path, learners: dict, title: str,
-                     keep: bool = False) -> None:
-    """Every chain's every iteration (Table 2 read at equal iteration counts); ``keep``:
-    with the lines of the chains an earlier sitting wrote that this call did not run."""
-    header = ["chain", "iteration", "latent_dim", "dataset_steps", "epochs", "final_loss",
-              "increment_T_sur", "increment_T_sur_ci", "eval_T_sur", "eval_T_sur_ci",
-              "eval_E_JrPE", "eval_E_JrAE", *[f"E_pre({k})" for k in cfg.ks], "seconds"]
+def iteration_lines(ks: list[int], name: str, learner) -> list[list]:
+    """One line per iteration of chain ``name`` (:data:`ITERATION_HEADER`, then E_pre(k)
+    for ``ks`` and the iteration's seconds)."""
+    fmt_ci = lambda m: "" if "T_sur_ci" not in m else \
+        f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"
     lines = []
-    if keep and (out / "iterations.csv").is_file():
-        with open(out / "iterations.csv", newline="") as handle:
-            earlier = list(csv.reader(handle))
-        if earlier and earlier[0] == header:
-            lines = [line for line in earlier[1:] if line[0] not in learners]
-    for name, learner in learners.items():
-        for r in learner.records:
-            evaluation = HeldOutEvaluation.of(r)
-            inc, ev = r.increment_tracking or {}, evaluation.tracking
-            fmt_ci = lambda m: "" if "T_sur_ci" not in m else \
-                f"[{m['T_sur_ci'][0]:.1f}, {m['T_sur_ci'][1]:.1f}]"
-            lines.append([name, r.iteration, r.latent_dim, r.dataset_steps,
-                          r.train.get("epochs", ""), f"{r.train['final_loss']:.4f}",
-                          f"{inc['T_sur']:.1f}" if inc else "", fmt_ci(inc),
-                          f"{ev['T_sur']:.1f}", fmt_ci(ev), f"{ev['E_JrPE']:.4f}",
-                          f"{ev['E_JrAE']:.1f}",
-                          *[f"{evaluation.E_pre[str(k)]:.4f}" for k in cfg.ks],
-                          round(r.seconds, 1)])
-    order = list(CHAINS)
-    lines.sort(key=lambda line: (order.index(line[0]), int(line[1])))
+    for r in learner.records:
+        evaluation = HeldOutEvaluation.of(r)
+        inc, ev = r.increment_tracking or {}, evaluation.tracking
+        lines.append([name, r.iteration, r.latent_dim, r.dataset_steps,
+                      r.train.get("epochs", ""), f"{r.train['final_loss']:.4f}",
+                      f"{inc['T_sur']:.1f}" if inc else "", fmt_ci(inc),
+                      f"{ev['T_sur']:.1f}", fmt_ci(ev), f"{ev['E_JrPE']:.4f}",
+                      f"{ev['E_JrAE']:.1f}", *[f"{evaluation.E_pre[str(k)]:.4f}" for k in ks],
+                      round(r.seconds, 1)])
+    return lines
+
+
+def write_iterations(out: pathlib.Path, ks: list[int], chains: dict, title: str) -> None:
+    """``iterations.csv`` / ``.md``: every chain's every iteration (Table 2 read at equal
+    iteration counts), from the chains' result files."""
+    header = [*ITERATION_HEADER, *[f"E_pre({k})" for k in ks], "seconds"]
+    lines = [line for c in chains.values() for line in c["iterations"]]
     with atomic_open(out / "iterations.csv", "w", newline="") as handle:
         csv.writer(handle).writerows([header, *lines])
     md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",

@@ -136,7 +136,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
         # each protocol is kept in a partial file as it ends, so a stop loses one protocol
         partial = path.with_name(f"{key}.partial.pt")
         out = load_checkpoint(partial) if partial.is_file() else {"eval": {}}
-        before = out.pop("seconds", 0.0)  # of the protocols tracked in earlier sittings
+        before = out.pop("seconds", 0.0)  # of the protocols tracked in earlier calls
         record = learners[row.chain].records[j] if row.chain and not row.tuning else None
         for push in cfg.protocols:
             if str(push) in out["eval"]:  # tracked before a stop

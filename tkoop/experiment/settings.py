@@ -1,6 +1,6 @@
 """What a reproduction's numbers depend on: the settings recorded next to its models
-(``runs/settings.json``) and its tables (``metrics.json``), so that a run is resumed, or
-its rows added to, only with the settings that made it."""
+(``runs/settings.json``) and in its result files (``rows/<row>.json``), so that a run is
+resumed, or its rows added to, only with the settings that made it."""
 
 from __future__ import annotations
 
@@ -123,34 +123,28 @@ def check_settings(cfg: DictConfig, runs: pathlib.Path, write: bool = True) -> N
         write_json_atomic(path, settings)
 
 
-def earlier_rows(out: pathlib.Path, runs: pathlib.Path, cfg: DictConfig) -> dict:
-    """The ``metrics.json`` already in ``out`` (``{}`` if none), whose rows the tables keep
-    beside this call's: a row may be added in a later sitting, on another machine, without
-    the earlier rows' models. Refused, before any work, when it was made with other
-    settings; one written before settings were recorded is merged only when ``runs``
-    made it (whose settings :func:`check_settings` checks next)."""
-    path = out / "metrics.json"
-    if not path.is_file():
-        return {}
-    try:
-        metrics = json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise TkoopConfigError(f"{path} is not valid JSON ({error}); restore it from git or "
-                               f"delete it (its rows are then not in the tables)") from error
-    saved = metrics.get("settings")
-    if saved is None:
-        if not (runs / "settings.json").is_file():
+def finished_rows(out: pathlib.Path, cfg: DictConfig) -> set[str]:
+    """The rows whose result file (``out/rows/<row>.json``) exists: their jobs are done and
+    are skipped. Refused, before any work, when one was made with other settings (one
+    ``out_dir`` holds one run), or when ``out`` holds tables without result files."""
+    files = sorted((out / "rows").glob("*.json"))
+    if not files and (out / "metrics.json").is_file():
+        raise TkoopConfigError(f"{out} holds a metrics.json but no result files (rows/*.json):"
+                               f" tables of another layout; choose another out_dir")
+    settings, done = result_settings(cfg), set()
+    for path in files:
+        try:
+            saved = json.loads(path.read_text())["settings"]
+        except (json.JSONDecodeError, KeyError) as error:
+            raise TkoopConfigError(f"{path} is not a result file ({error}); delete it to make "
+                                   f"that row again") from error
+        changed = differences(saved, settings)
+        if changed:
             raise TkoopConfigError(
-                f"{path} holds rows made before their settings were recorded, and its runs "
-                f"are gone: add their settings to it as 'settings' (the config without "
-                f"{', '.join(FREE_KEYS)}), or choose another out_dir")
-        return metrics
-    changed = differences(saved, result_settings(cfg))
-    if changed:
-        raise TkoopConfigError(
-            f"{path} has rows made with other settings ({', '.join(changed)} differ); choose "
-            f"another out_dir, or delete it to start the tables over")
-    return metrics
+                f"{path} was made with other settings ({', '.join(changed)} differ); choose "
+                f"another out_dir, or delete {out / 'rows'} to start the tables over")
+        done.add(path.stem)
+    return done
 
 
 @contextlib.contextmanager

@@ -12,13 +12,13 @@ import time
 
 import hydra
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment.chains import run_world_models, suite_of
-from tkoop.experiment.outputs import write_outputs
+from tkoop.experiment.outputs import write_outputs, write_tables
 from tkoop.experiment.row_tracking import record_clip, run_tracking
-from tkoop.experiment.settings import check_settings, earlier_rows, file_lock
+from tkoop.experiment.settings import check_settings, file_lock, finished_rows
 from tkoop.render import check_rendering
 
 
@@ -45,15 +45,30 @@ def runs_of(cfg: DictConfig) -> pathlib.Path:
 def reproduce(cfg: DictConfig) -> None:
     """Every stage, in order. Jobs of one seed may run at once (a hydra multirun over rows
     on the joblib or submitit launcher): the datasets are built under a lock, each chain is
-    trained under its own (an ablation waits for Algorithm 1's T(0)), and the tables merge
-    the rows under a third."""
+    trained under its own (an ablation waits for Algorithm 1's T(0)), and each writes its
+    rows' result files and remakes the tables from all of them under a third. A row whose
+    result file exists is skipped (unless the clip is still to be made from it)."""
     root = pathlib.Path(__file__).resolve().parents[2]
     out = pathlib.Path(hydra.utils.to_absolute_path(cfg.out_dir))
     runs = runs_of(cfg)
-    earlier_rows(out, runs, cfg)  # rows made with other settings: refused now, not at the end
+    done = finished_rows(out, cfg)  # other settings: refused now, not at the end
+    clip = bool(cfg.get("clip") and cfg.clip.enabled) and not any(
+        (out / f"tracking.{ext}").is_file() for ext in ("mp4", "gif"))
+    if not clip and done:  # a row whose result exists is not made again
+        skipped = [r for r in [*cfg.rows, *cfg.reference_rows] if r in done]
+        if skipped:
+            print(f"rows {skipped}: results exist in {out / 'rows'}, skipped")
+        cfg = OmegaConf.merge(cfg, {"rows": [r for r in cfg.rows if r not in done],
+                                    "reference_rows": [r for r in cfg.reference_rows
+                                                       if r not in done]})
+        if not cfg.rows and not cfg.reference_rows:
+            with file_lock(out):
+                write_tables(out)
+            print(f"results: {out}/table.md (every row was done)")
+            return
     runs.mkdir(parents=True, exist_ok=True)
     check_settings(cfg, runs)
-    if cfg.get("clip") and cfg.clip.enabled:  # before the work, not after it
+    if clip:  # before the work, not after it
         check_rendering()
         run = list(cfg.rows) + list(cfg.reference_rows)
         missing = [r for r in cfg.clip.rows if r != "best_baseline" and r not in run]
@@ -72,15 +87,13 @@ def reproduce(cfg: DictConfig) -> None:
     start = time.perf_counter()
     results = run_tracking(cfg, suite, learners, runs)
     seconds["tracking"] = time.perf_counter() - start
-    if cfg.get("clip") and cfg.clip.enabled:
+    if clip:
         start = time.perf_counter()
         clip = record_clip(cfg, suite, learners, results, out, runs)
         seconds["clip"] = time.perf_counter() - start
         print(f"clip: {clip['video']} ({seconds['clip']:.0f} s, of which "
               f"{clip['render_seconds']:.0f} s rendering)")
-    with file_lock(out):  # another call may be writing rows of the same seed
-        write_outputs(cfg, out, suite, learners, results, seconds,
-                      earlier_rows(out, runs, cfg))
+    write_outputs(cfg, out, suite, learners, results, seconds)
     for stage, s in seconds.items():
         print(f"stage {stage}: {s:.0f} s (this call)")
     print(f"results: {out}/table.md, table.csv, kstep.png, tracking.png, metrics.json")

@@ -1,6 +1,8 @@
 # Flat-Unitree-Go2 at a small scale (the README's main job): Algorithm 1 with one increment,
-# its T(0), DKUC and the replay row, plain protocol and the strongest push, within 15
-# minutes on 2 CPU cores from the committed walking policy, install included.
+# its T(0), DKUC and the replay row, plain protocol, within 15 minutes on 2 CPU cores from
+# the committed walking policy, install included (measured on a fresh clone: 983 s with the
+# 2 m/s push protocol as well, whose tracking and clip half took 66 + ~68 s; without it the
+# main job fits; the CPU scale has the pushes).
 # The CPU scale's method, model sizes (n(0) = 384, delta_n = 100, H = 16), controller and
 # the authors' epochs (50 for T(0) and DKUC, 40 for T(1)); fewer counts, chosen so that D_incre
 # weighs in D(1) about as it does at the CPU scale (there about a third, here about half):
@@ -21,7 +23,7 @@ datasets:
               references.num_envs=384, scale=small]
 rows: [incremental, incremental_t0, dkuc]
 reference_rows: [replay]
-protocols: [0.0, 2.0]
+protocols: [0.0]
 eval_references: 128
 increment_offsets: [0]
 algorithm:
@@ -29,4 +31,4 @@ algorithm:
 train:
   epochs: [50, 40]           # the authors' Go2 schedule (the CPU scale's 50/40/30)
 clip:
-  references: 1              # the first held-out reference, plain and under the push
+  references: 1              # the first held-out reference

@@ -3,7 +3,7 @@
 # alone took 75-86 min a seed at one thread beside another job (its three models with their
 # tracking), so the whole suite is estimated at 3-4 h a seed on 2 cores (the issue's 90
 # minutes are not met; at the former 24/19/14 it was 100-110 min alone,
-# results/flat-go2/archive/cpu-epochs-24-19-14/README.md).
+# lab/results/flat-go2/archive/cpu-epochs-24-19-14/README.md).
 # Paper numbers kept: n(0) = 384, delta_n = 100, H = 16, gamma 0.99, alpha 0.1, lr 1e-3,
 # Adam + cosine, ResNet 256 x 3, 5 DKRL clusters, eps_fail 0.16, 200 tracking steps.
 # Shrunk counts (paper in brackets): D(0) 4096 x 100 steps [6e4 trajectories],
