@@ -265,7 +265,7 @@ def train(cfg: DictConfig) -> None:
                 frames_per_batch)
     write_history(history, run_dir)
     print(f"done: {iteration} iterations, {iteration * frames_per_batch} frames, "
-          f"{wall / 60:.1f} min this session; policy at {run_dir / 'policy.pt'}")
+          f"{wall / 60:.1f} min this call; policy at {run_dir / 'policy.pt'}")
 
 
 def simulation_state_to_plain(state: dict) -> dict:
