@@ -2,4 +2,4 @@
 # The whole test suite (what CI runs).
 set -euo pipefail
 source "$(dirname "$0")/setup_env.sh"
-python -m pytest -q "$@"
+python -m pytest -q --durations=25 "$@"

@@ -17,6 +17,10 @@
 #   2. the walking bar still met (recipes/ppo/evaluate.py: survival >= 0.95, v_x MAE
 #      <= 0.25 m/s on flat ground, 256 robots, 500 steps).
 # If 1 misses and 2 holds, the run resumes to 12M and is judged once again there.
+# Result at 6M: (1) missed, 10.2 % [7.8, 13.1] fell (80M policy, rerun beside: 48.8 %);
+# (2) held, survival 0.988 [0.966, 0.996], v_x MAE 0.083 m/s. So it resumes to 12M
+# (collector.total_frames=12_000_000, from lab/checkpoints/ppo/flat-g1/start-noise/last.pt);
+# docs/diagnosis/humanoid-mpc.md, "G1's protocol".
 defaults:
   - flat-g1
   - _self_

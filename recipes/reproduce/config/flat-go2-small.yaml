@@ -1,8 +1,7 @@
 # Flat-Unitree-Go2 at a small scale (the README's main job): Algorithm 1 with one increment,
 # its T(0), DKUC and the replay row, plain protocol, within 15 minutes on 2 CPU cores from
 # the committed walking policy, install included (measured on a fresh clone: 983 s with the
-# 2 m/s push protocol as well, whose tracking and clip half took 66 + ~68 s; without it the
-# main job fits; the CPU scale has the pushes).
+# 2 m/s push protocol as well, 901 s without it; the CPU scale has the pushes).
 # The CPU scale's method, model sizes (n(0) = 384, delta_n = 100, H = 16), controller and
 # the authors' epochs (50 for T(0) and DKUC, 40 for T(1)); fewer counts, chosen so that D_incre
 # weighs in D(1) about as it does at the CPU scale (there about a third, here about half):
@@ -31,4 +30,7 @@ algorithm:
 train:
   epochs: [50, 40]           # the authors' Go2 schedule (the CPU scale's 50/40/30)
 clip:
-  references: 1              # the first held-out reference
+  references: 1              # the first held-out reference, Ours beside DKUC and replay,
+  width: 240                 # smaller and at 16.7 frames/s for the 15-minute budget (the
+  height: 180                # measured 901 s had 320 x 240 at stride 2: its clip 72 s); a
+  stride: 3                  # larger one from its states: recipes/tracking/render.py
