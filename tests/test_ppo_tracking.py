@@ -14,7 +14,13 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tkoop.data.collect import collect_walking_trajectories
 from tkoop.errors import TkoopDataError
 from tkoop.rl.ppo import load_walking_policy, make_env
-from tkoop.tracking import TrackingConfig, make_tracking_env, ppo_controller, track
+from tkoop.tracking import (
+    TrackingConfig,
+    function_controller,
+    make_tracking_env,
+    ppo_controller,
+    track,
+)
 
 POLICY = pathlib.Path(__file__).resolve().parents[1] / "checkpoints" / "ppo" / "flat-h1" / \
     "policy.pt"
@@ -59,7 +65,7 @@ def test_the_policy_with_its_clock_retraces_its_own_references() -> None:
 
     cfg = TrackingConfig(steps=50, start_index=0, reference_key="state")
     metrics = {}
-    for name, act in (("clock", controller), ("half a period off", shifted)):
+    for name, act in (("clock", controller), ("half a period off", function_controller(shifted))):
         tracking_env = make_tracking_env("h1", 4, steps=50)
         metrics[name] = track(tracking_env, act, refs, cfg, eps_fail=0.15,
                               progress=False)["metrics"]

@@ -1,7 +1,7 @@
 # Flat-Unitree-Go2 at a small scale (the README's main job): Algorithm 1 with one increment,
 # its T(0), DKUC and the replay row, plain protocol, within 15 minutes on 2 CPU cores from
-# the committed walking policy, install included (measured on a fresh clone: 983 s with the
-# 2 m/s push protocol as well, 901 s without it; the CPU scale has the pushes).
+# the committed walking policy, install included (measured on a fresh clone: 859 s; 901 s
+# with a larger clip, 983 s with the 2 m/s push protocol as well, which the CPU scale has).
 # The CPU scale's method, model sizes (n(0) = 384, delta_n = 100, H = 16), controller and
 # the authors' epochs (50 for T(0) and DKUC, 40 for T(1)); fewer counts, chosen so that D_incre
 # weighs in D(1) about as it does at the CPU scale (there about a third, here about half):
