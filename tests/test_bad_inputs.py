@@ -343,3 +343,17 @@ def test_mirrored_choices_match_their_sources() -> None:
     assert tuple(options.TERRAINS) == tuple(TERRAINS)
     assert tuple(options.REWARD_TERM_NAMES) == tuple(REWARD_TERMS)
     assert tuple(options.GAIT_TERM_NAMES) == tuple(GAIT_TERMS)
+
+
+def test_the_keys_that_change_no_number_are_marked_in_the_schema() -> None:
+    """``FREE_KEYS`` is read from the schema's ``free`` marks, and a run's recorded settings
+    are the config without them."""
+    from tkoop.experiment.configs import load_reproduce_config
+    from tkoop.experiment.settings import FREE_KEYS, result_settings
+
+    assert set(FREE_KEYS) == {"rows", "reference_rows", "progress", "threads", "wandb",
+                              "out_dir", "runs_dir", "hydra", "clip", "track_increment_refs",
+                              "mpc_learning"}
+    settings = result_settings(load_reproduce_config("flat-go2-small"))
+    assert not set(FREE_KEYS) & set(settings)
+    assert settings["seed"] == 0 and settings["train"]["epochs"] == [50, 40]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib.util
 import pathlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
 from omegaconf import DictConfig, OmegaConf
@@ -41,6 +41,7 @@ def load_reproduce_config(name: str, overrides: list[str] = (),
 MODEL_ROWS = frozenset(r for r, spec in ROWS.items() if spec.chain is not None)
 REFERENCE_ROWS = frozenset(r for r, spec in ROWS.items() if spec.chain is None)
 POSITIVE, NON_NEGATIVE = {"ge": 1}, {"ge": 0}
+FREE = {"free": True}  # a key that changes no number: a run resumes or adds rows with another
 
 
 @dataclass
@@ -177,12 +178,12 @@ class ReproduceConfig:
     scale: str = "cpu"
     seed: int = field(default=0, metadata=NON_NEGATIVE)
     policy: str = "checkpoints/ppo/flat-go2/policy.pt"
-    out_dir: str = "results/flat-go2/cpu/seed0"
-    runs_dir: str | None = None
+    out_dir: str = field(default="results/flat-go2/cpu/seed0", metadata=FREE)
+    runs_dir: str | None = field(default=None, metadata=FREE)
     datasets: DatasetsRef = field(default_factory=DatasetsRef)
-    rows: list[str] = field(default_factory=list, metadata={"choices": MODEL_ROWS})
+    rows: list[str] = field(default_factory=list, metadata={"choices": MODEL_ROWS, **FREE})
     reference_rows: list[str] = field(default_factory=list,
-                                      metadata={"choices": REFERENCE_ROWS})
+                                      metadata={"choices": REFERENCE_ROWS, **FREE})
     protocols: list[float] = field(default_factory=lambda: [0.0],
                                    metadata={**NON_NEGATIVE, "min_length": 1})
     held_out: float = field(default=0.1, metadata={"gt": 0, "lt": 1})
@@ -192,7 +193,7 @@ class ReproduceConfig:
     increment_references: int | None = field(default=None, metadata=POSITIVE)
     increment_offsets: list[int] = field(default_factory=lambda: [0],
                                          metadata={**NON_NEGATIVE, "min_length": 1})
-    track_increment_refs: Literal["needed", "all"] = "needed"
+    track_increment_refs: Literal["needed", "all"] = field(default="needed", metadata=FREE)
     eps_fail: float | None = field(default=None, metadata={"gt": 0})
     state_orientation: str | None = field(default=None, metadata={"choices": STATE_ORIENTATIONS})
     normalization: Literal["current", "initial"] = "current"
@@ -202,12 +203,13 @@ class ReproduceConfig:
     tracking: TrackingSchema = field(default_factory=TrackingSchema)
     tracking_shards: ShardsSchema = field(default_factory=ShardsSchema)
     control: ControlSchema = field(default_factory=ControlSchema)
-    mpc_learning: MPCLearningSchema = field(default_factory=MPCLearningSchema)
-    clip: ClipSchema = field(default_factory=ClipSchema)
-    wandb: WandbSchema = field(default_factory=WandbSchema)
-    progress: bool = True
-    threads: int = field(default=2, metadata=POSITIVE)
-    hydra: dict[str, Any] = field(default_factory=dict)
+    mpc_learning: MPCLearningSchema = field(default_factory=MPCLearningSchema,
+                                            metadata=FREE)  # checked per row
+    clip: ClipSchema = field(default_factory=ClipSchema, metadata=FREE)
+    wandb: WandbSchema = field(default_factory=WandbSchema, metadata=FREE)
+    progress: bool = field(default=True, metadata=FREE)
+    threads: int = field(default=2, metadata={**POSITIVE, **FREE})
+    hydra: dict[str, Any] = field(default_factory=dict, metadata=FREE)
 
     @staticmethod
     def cross_check(values: dict) -> list[str]:
@@ -274,3 +276,11 @@ class DatasetsConfig:
     initial: PartSchema = field(default_factory=PartSchema)
     references: PartSchema = field(default_factory=PartSchema)
     hydra: dict[str, Any] = field(default_factory=dict)
+
+
+def free_keys(schema: type | None = None) -> tuple[str, ...]:
+    """The top-level keys of the reproduction's config that change no number (``FREE``
+    in their field's metadata): a run may be resumed, or rows added to it, with other
+    values of these only."""
+    return tuple(f.name for f in fields(schema or ReproduceConfig) if f.metadata.get("free"))
+

@@ -15,11 +15,11 @@ from omegaconf import DictConfig, OmegaConf
 
 from tkoop.atomic import write_json_atomic
 from tkoop.errors import TkoopConfigError
+from tkoop.experiment.configs import free_keys
 
-# config keys that do not change any result: a resumed run may differ in these only
-FREE_KEYS = ("rows", "reference_rows", "progress", "threads", "wandb", "out_dir", "runs_dir",
-             "hydra",
-             "clip", "track_increment_refs", "mpc_learning")  # mpc_learning: checked per row
+# config keys that do not change any result (marked FREE in the schema): a resumed run may
+# differ in these only
+FREE_KEYS = free_keys()
 # where the shards run never changes a number (tkoop.sharded_tracking); their size does
 FREE_SHARD_KEYS = ("workers", "backend", "ray_init_config")
 
