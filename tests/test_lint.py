@@ -4,6 +4,7 @@ trailing whitespace) on every tracked file, as ``pre-commit run --all-files`` ru
 
 from __future__ import annotations
 
+import os
 import pathlib
 import subprocess
 import sys
@@ -16,8 +17,9 @@ def test_the_pre_commit_hooks_pass_on_every_file(tmp_path) -> None:
         import pytest
 
         pytest.skip("not a git checkout")
-    env = {"PRE_COMMIT_HOME": str(tmp_path / "cache"), "PATH": str(pathlib.Path(
-        sys.executable).parent) + ":/usr/bin:/bin", "HOME": str(tmp_path)}
+    # the hooks' ``python`` is this interpreter; pre-commit keeps its cache in tmp_path
+    env = {**os.environ, "PRE_COMMIT_HOME": str(tmp_path / "cache"),
+           "PATH": f"{pathlib.Path(sys.executable).parent}:{os.environ.get('PATH', '')}"}
     out = subprocess.run([sys.executable, "-m", "pre_commit", "run", "--all-files",
                           "--show-diff-on-failure"], cwd=ROOT, capture_output=True, text=True,
                          timeout=600, check=False, env=env)
