@@ -16,6 +16,7 @@ import sys
 import pytest
 
 from tkoop.data import file_sha256
+from tkoop.errors import TkoopConfigError
 from tkoop.experiment.outputs import write_tables
 from tkoop.render import load_clips
 from tkoop.rl import load_checkpoint
@@ -516,6 +517,17 @@ def test_a_later_call_adds_rows_without_the_earlier_models(tmp_path, data_dir) -
     assert dkuc["row"] == a["rows"]["dkuc"]  # written once, by the first call
     again = _run(out, data_dir, "rows=[dkuc]", *common, f"runs_dir={tmp_path}/call1")
     assert again.returncode == 0 and "rows ['dkuc']: results exist" in again.stdout
+    # a result file that predates an option (its settings lack the key) joins the tables;
+    # one with another value is refused
+    older = json.loads((out / "rows" / "dkuc.json").read_text())
+    del older["settings"]["normalization"]
+    (out / "rows" / "dkuc.json").write_text(json.dumps(older))
+    assert set(write_tables(out)["rows"]) == {"dkuc", "dkac"}
+    (out / "rows" / "dkuc.json").write_text(json.dumps({**older, "settings": {
+        **older["settings"], "seed": 5}}))
+    with pytest.raises(TkoopConfigError, match="seed differ"):
+        write_tables(out)
+    (out / "rows" / "dkuc.json").write_text(json.dumps(dkuc))
     refused = _run(out, data_dir, "rows=[nndm]", *common, "model.gamma=0.9",
                    f"runs_dir={tmp_path}/call3")
     assert refused.returncode != 0 and "model.gamma differ" in refused.stderr

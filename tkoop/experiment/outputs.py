@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment.rows import CHAINS, LABELS, ROWS
-from tkoop.experiment.settings import UNKNOWN_CODE, file_lock, result_settings
+from tkoop.experiment.settings import UNKNOWN_CODE, conflicts, file_lock, result_settings
 from tkoop.reporting import (
     plot_joint_tracking,
     plot_kstep,
@@ -111,9 +111,11 @@ def read_results(out: pathlib.Path) -> tuple[dict, dict, dict]:
                                f"reproduction into it first")
     first = next(iter(rows.values()))
     for name, payload in [*rows.items(), *chains.items()]:
-        if payload["settings"] != first["settings"]:
+        changed = conflicts(first["settings"], payload["settings"])
+        if changed:  # an option only a newer file records does not count
             raise TkoopConfigError(f"{out}: {name}'s result was made with other settings than "
-                                   f"{next(iter(rows))}'s; one out_dir holds one run")
+                                   f"{next(iter(rows))}'s ({', '.join(changed)} differ); one "
+                                   f"out_dir holds one run")
     meta = {k: v for k, v in first.items() if k not in ("job", "row", "example", "reference")}
     return meta, in_table_order(rows), {n: chains[n] for n in CHAINS if n in chains}
 

@@ -100,6 +100,22 @@ def result_settings(cfg: DictConfig) -> dict:
     return settings
 
 
+def conflicts(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Dotted keys both settings hold with different values: two result files of one run,
+    either of which may predate an option (a key only one holds does not count).
+
+    >>> conflicts({"seed": 0, "train": {"lr": 1e-3}}, {"seed": 0, "train": {"lr": 2e-3, "x": 1}})
+    ['train.lr']
+    """
+    changed = []
+    for key in sorted(set(a) & set(b)):
+        if isinstance(a[key], dict) and isinstance(b[key], dict):
+            changed += conflicts(a[key], b[key], f"{prefix}{key}.")
+        elif a[key] != b[key]:
+            changed.append(prefix + key)
+    return changed
+
+
 def differences(saved: dict, settings: dict) -> list[str]:
     changed = settings_changed(saved, settings)
     if "tracking_shards" in settings and "tracking_shards" not in saved:
@@ -151,8 +167,8 @@ def finished_rows(out: pathlib.Path, cfg: DictConfig) -> set[str]:
 def file_lock(folder: pathlib.Path) -> Iterator[None]:
     """Holds ``folder/.lock`` (``flock``) for jobs of one seed running at once (a hydra
     multirun on the joblib or submitit launcher): they build a datasets folder once, train
-    each chain once (an ablation waits for Algorithm 1's T(0)), and read and write one
-    ``out_dir``'s tables one after the other, each merging the rows the other wrote."""
+    each chain once (an ablation waits for Algorithm 1's T(0)), and remake one
+    ``out_dir``'s tables from its result files one after the other."""
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".lock", "w") as handle:
         fcntl.flock(handle, fcntl.LOCK_EX)

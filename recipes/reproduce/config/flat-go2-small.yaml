@@ -4,7 +4,7 @@
 # with a larger clip, 983 s with the 2 m/s push protocol as well, which the CPU scale has).
 # The CPU scale's method, model sizes (n(0) = 384, delta_n = 100, H = 16), controller and
 # the authors' epochs (50 for T(0) and DKUC, 40 for T(1)); fewer counts, chosen so that D_incre
-# weighs in D(1) about as it does at the CPU scale (there about a third, here about half):
+# weighs in D(1) about as it does at the CPU scale (there about a third; here, measured, 41 %):
 # D(0) 512 x 100 steps [CPU scale 4096], R 384 references [1024]: 128 held out for
 # evaluation [512], 256 feeding D_incre from offset 0 [512 from offsets 0 and 150]; one
 # increment [two]. Chosen by the main-job pilot (lab/pilots/main-job/plan.md) under a rule
