@@ -14,9 +14,9 @@ import torch
 from tensordict import TensorDict
 
 from tkoop import TkoopConfigError
+from tkoop.algorithms import IncrementalConfig, IterationRecord, track_converge_selection
 from tkoop.control.condensed import condense
 from tkoop.envs import LeggedEnv, LeggedEnvConfig
-from tkoop.incremental import IncrementalConfig, IterationRecord, track_converge_selection
 from tkoop.robots import get_robot_spec
 from tkoop.robots.spec import StateLayout
 from tkoop.suite import ControlConfig, Suite

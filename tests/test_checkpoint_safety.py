@@ -16,7 +16,6 @@ from tensordict import TensorDict
 
 from tkoop import TkoopDataError
 from tkoop.data import DatasetMeta, TrajectoryDataset
-from tkoop.incremental import IncrementalConfig, IncrementalLearner
 from tkoop.methods import (
     METHODS,
     MethodConfig,
@@ -29,6 +28,7 @@ from tkoop.methods import (
 from tkoop.rl import load_checkpoint, save_checkpoint, tensordict_from_plain, tensordict_to_plain
 from tkoop.rl.checkpoint import plain_violation
 from tkoop.rl.ppo import load_walking_policy
+from tkoop.storage import ChainStore
 from tkoop.training import TrainConfig, train_world_model
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -200,26 +200,15 @@ def test_a_tensordict_travels_as_plain_tensors(tmp_path) -> None:
 
 
 def test_the_tracking_cache_of_an_iteration_reads_back_with_its_tensordict(tmp_path) -> None:
-    """``tracking/T{j}.pt``: metrics, the [N, T] data (a TensorDict, rebuilt) and valid."""
-    ds = _linear_dataset(tmp_path / "data")
+    """``tracking/T{j}.pt``: metrics, the [N, T] data (a TensorDict, rebuilt from plain
+    tensors) and valid; an iteration not saved reads as None."""
     data, valid = _tracked_data(), torch.ones(3, 5, dtype=torch.bool)
-    tracked = {"metrics": {"T_sur": 4.0, "T_sur_ci": [3.0, 5.0]}, "data": data, "valid": valid,
-               "per_robot": {"T_sur": torch.tensor([4, 4, 4])}}
-
-    def learner(track) -> IncrementalLearner:
-        return IncrementalLearner(
-            tmp_path / "run", ds, torch.arange(ds.num_trajectories),
-            IncrementalConfig(latent_dim=7, max_iterations=1), train=None, track=track,
-            evaluate=None, save_model=None, load_model=None)
-
-    first = learner(lambda model: tracked)._tracking(0, None)
-    assert _same_tensordict(first["data"], data)
-
-    def never(model):
-        raise AssertionError("the cache is read, not tracked again")
-
-    cached = learner(never)._tracking(0, None)
-    assert cached["metrics"] == tracked["metrics"] and torch.equal(cached["valid"], valid)
+    metrics = {"T_sur": 4.0, "T_sur_ci": [3.0, 5.0]}
+    store = ChainStore(tmp_path / "run")
+    assert store.load_tracking(0) is None
+    store.save_tracking(0, metrics, data, valid)
+    cached = ChainStore(tmp_path / "run").load_tracking(0)
+    assert cached["metrics"] == metrics and torch.equal(cached["valid"], valid)
     assert _same_tensordict(cached["data"], data)
     assert set(cached) == {"metrics", "data", "valid"}
 

@@ -8,7 +8,7 @@ import importlib
 import pytest
 
 MODULES = ["tkoop.control.mpc", "tkoop.control.condensed", "tkoop.metrics.tracking",
-           "tkoop.models.koopman", "tkoop.incremental", "tkoop.data.sampler",
+           "tkoop.models.koopman", "tkoop.algorithms.incremental", "tkoop.data.sampler",
            "tkoop.envs.kinematics", "tkoop.models.least_squares", "tkoop.experiment.settings"]
 
 

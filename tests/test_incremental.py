@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+from types import SimpleNamespace
 
 import pytest
 import torch
@@ -12,8 +13,8 @@ from tensordict import TensorDict
 from torch import nn
 
 from tkoop import TkoopConfigError, TkoopDataError
+from tkoop.algorithms import IncrementalConfig, IncrementalLearner, IterationRecord
 from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
-from tkoop.incremental import IncrementalConfig, IncrementalLearner, IterationRecord
 
 A_TRUE = torch.tensor([[0.9, 0.2], [-0.1, 0.8]])
 B_TRUE = torch.tensor([[0.0], [0.5]])
@@ -74,7 +75,8 @@ class Callables:
                                                                   .pow(2).mean()),
                                               "rows": int(xu.shape[0])}
 
-    def track(self, model: LeastSquaresModel) -> dict:
+    def track(self, model: LeastSquaresModel) -> SimpleNamespace:
+        """What the learner reads of a :class:`tkoop.tracking.TrackingResult`."""
         self.calls["track"] += 1
         index = self.calls["track"] - 1
         data = _rollout(torch.ones(3, 2) * 0.5, gain=1.0, steps=8, seed=100 + index)
@@ -82,8 +84,8 @@ class Callables:
         valid[0, 5:] = False  # a "failed" robot: its rows after the failure are dropped
         if self.fail_on == f"track{self.calls['track']}":
             raise RuntimeError("interrupted during tracking")
-        return {"metrics": {"T_sur": self.t_sur[min(index, len(self.t_sur) - 1)]},
-                "data": data, "valid": valid}
+        return SimpleNamespace(metrics={"T_sur": self.t_sur[min(index, len(self.t_sur) - 1)]},
+                               data=data, valid=valid)
 
     def evaluate(self, model: LeastSquaresModel) -> dict:
         return {"E_pre": {"1": float(model.weight.abs().sum())}, "eval_T_sur": 0.0}

@@ -4,14 +4,23 @@ float64 central differences and against cvxpylayers, and recovery of a known cos
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 import torch
 from recipe_modules import recipe_module
 
 from tkoop import TkoopConfigError
+from tkoop.algorithms import dagger_through_mpc
 from tkoop.control import solve_mpc
-from tkoop.control.learning import LearnedMPCCost, MPCImitationLoss, demonstrations
+from tkoop.control.learning import (
+    Demonstrations,
+    ImitationConfig,
+    LearnedMPCCost,
+    MPCImitationLoss,
+    demonstrations,
+    fit_through_mpc,
+)
 from tkoop.models import KoopmanModel
 
 N_STATE, M, H = 3, 2, 4
@@ -193,12 +202,12 @@ def test_dagger_recorder_keeps_the_visited_states_labelled_by_the_expert() -> No
     env = make_tracking_env("go2", 3, steps=cfg.steps)
     out = track(env, recorder, refs, cfg, eps_fail=0.16, progress=False)
     env.close()
-    t_sur = out["per_robot"]["T_sur"].long()
+    t_sur = out.per_robot["T_sur"].long()
     assert 10 <= int(t_sur[0]) < 30 and t_sur[1:].tolist() == [30, 30]
     demos = recorder.demonstrations(t_sur, stride=3)
     expected = [(i, k) for i in range(3) for k in range(0, 30, 3) if k < int(t_sur[i])]
     assert len(demos) == len(expected)
-    data, low = out["data"], refs["action"].amin(1)
+    data, low = out.data, refs["action"].amin(1)
     for d, (i, k) in enumerate(expected):
         state = data["state"][i, k]  # state s = k is what step k's controller saw
         assert torch.equal(demos.state[d], state)
@@ -305,3 +314,50 @@ def test_the_judge_needs_intervals_apart_a_lower_action_error_and_every_seed(tmp
             _learning_run({"incremental": {"0.0": (160.0, 2.0)}}, {"incremental": 30.0})))
     with pytest.raises(SystemExit, match="no learned row beside 'incremental'"):
         judge_main([str(tmp_path)])
+
+
+def _demos(batch: dict) -> Demonstrations:
+    return Demonstrations(**{k: batch[k] for k in ("state", "reference", "action",
+                                                  "action_prev", "action_low", "action_high")})
+
+
+def test_dagger_matches_a_hand_rolled_aggregation_loop() -> None:
+    """``dagger_through_mpc`` = fit on D, then per round fit on D U collect(r) with seed
+    cfg.seed + r and a fresh Adam; the demonstrations are labelled by a known cost's MPC."""
+    model = _model()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    true = LearnedMPCCost(N_STATE, M, Q=1.0, R=0.05, S=1e-4)
+
+    def labelled(seed: int, k: int) -> Demonstrations:
+        batch = _batch(model, k=k, seed=seed)
+        batch["action"] = _loss(model, true).first_actions(_td(batch)).detach()
+        return _demos(batch)
+
+    cfg = ImitationConfig(steps=20, batch_size=16, lr_cost=0.1, seed=3)
+    calls = []
+
+    def collect(r: int):
+        calls.append(r)
+        return labelled(10 + r, 8), {"collected_T_sur": float(r)}
+
+    cost = LearnedMPCCost(N_STATE, M, Q=1.0, R=1e-3, S=1e-4)
+    history = dagger_through_mpc(_loss(model, cost), labelled(5, 16), cfg, rounds=2,
+                                 collect=collect)
+    by_hand = LearnedMPCCost(N_STATE, M, Q=1.0, R=1e-3, S=1e-4)
+    demos, rows = labelled(5, 16), []
+    for r in range(3):
+        if r:
+            demos = demos.cat(labelled(10 + r, 8))
+        rows += fit_through_mpc(_loss(model, by_hand), demos, replace(cfg, seed=3 + r),
+                                progress=False)
+    assert calls == [1, 2]
+    assert [(h["round"], h["demonstrations"]) for h in history[::3]] == \
+        [(0, 16), (1, 24), (2, 32)]  # 3 history rows a round (steps 0, 10, 19)
+    assert [h.get("collected_T_sur") for h in history[::3]] == [None, 1.0, 2.0]
+    assert [h["loss_imitation"] for h in history] == [r["loss_imitation"] for r in rows]
+    for name, value in cost.weights().items():
+        torch.testing.assert_close(value, by_hand.weights()[name], rtol=0, atol=0)
+    assert history[-1]["loss_imitation"] < history[0]["loss_imitation"]
+    with pytest.raises(TkoopConfigError, match="collect"):
+        dagger_through_mpc(_loss(model, cost), demos, cfg, rounds=1)

@@ -68,7 +68,7 @@ def test_the_policy_with_its_clock_retraces_its_own_references() -> None:
     for name, act in (("clock", controller), ("half a period off", function_controller(shifted))):
         tracking_env = make_tracking_env("h1", 4, steps=50)
         metrics[name] = track(tracking_env, act, refs, cfg, eps_fail=0.15,
-                              progress=False)["metrics"]
+                              progress=False).metrics
         tracking_env.close()
     assert metrics["clock"]["T_sur"] == 50 and metrics["clock"]["fall_share"] == 0
     assert metrics["clock"]["E_JrPE"] < 1e-4, metrics["clock"]  # 2.6e-6 rad here

@@ -49,7 +49,7 @@ def test_saved_states_replay_the_simulation_exactly(tracked, tmp_path) -> None:
     # last bits: the env steps through mujoco.rollout)
     robot = load_robot("go2")
     model, data = robot.model, mujoco.MjData(robot.model)
-    states, actions = loaded.rows[0].mj_state.numpy(), tracked["data"]["action"].numpy()
+    states, actions = loaded.rows[0].mj_state.numpy(), tracked.data["action"].numpy()
     decimation = round(loaded.control_dt / model.opt.timestep)
     for s in (0, 5, STEPS - 1):
         mujoco.mj_setState(model, data, states[1, s], _STATE_SPEC)
@@ -61,10 +61,10 @@ def test_saved_states_replay_the_simulation_exactly(tracked, tmp_path) -> None:
         np.testing.assert_allclose(after, states[1, s + 1], rtol=1e-12, atol=1e-12)
     # and the replayed joint angles are the env's own measured state (float32 there)
     mujoco.mj_setState(model, data, states[0, 7], _STATE_SPEC)
-    np.testing.assert_allclose(data.qpos[robot.qpos_adr], tracked["data"]["state"][0, 7, :12],
+    np.testing.assert_allclose(data.qpos[robot.qpos_adr], tracked.data["state"][0, 7, :12],
                                atol=1e-6)
     # the per-step joint error is the tracking metric's (1/J) ||j - j*||_1
-    want = (tracked["joint_pos"][0, 3] - tracked["ref_joint_pos"][0, 3]).abs().mean()
+    want = (tracked.joint_pos[0, 3] - tracked.ref_joint_pos[0, 3]).abs().mean()
     assert float(loaded.rows[0].joint_error[0, 3]) == pytest.approx(float(want))
 
 

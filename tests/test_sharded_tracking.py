@@ -45,13 +45,13 @@ def _sharded(refs, spec, backend: str, **kw) -> dict:
 
 
 def _assert_identical(a: dict, b: dict) -> None:
-    assert a["metrics"] == b["metrics"]
-    for key in a["per_robot"]:
-        assert torch.equal(a["per_robot"][key], b["per_robot"][key]), key
+    assert a.metrics == b.metrics
+    for key in a.per_robot:
+        assert torch.equal(a.per_robot[key], b.per_robot[key]), key
     for key in ("data", "valid", "joint_pos", "ref_joint_pos", "reference_mj_state",
                 "unstable_at", "fallen_at"):
-        assert (a[key] == b[key]).all(), key
-    assert a["qp_counts"] == b["qp_counts"] and a["scene"] == b["scene"]
+        assert (getattr(a, key) == getattr(b, key)).all(), key
+    assert a.qp_counts == b.qp_counts and a.scene == b.scene
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +62,8 @@ def direct(refs, mpc) -> dict:
 def test_process_workers_track_exactly_as_one_process(refs, mpc, direct) -> None:
     """5 references in shards of 2 (2, 2, 1) on 2 spawned workers, an MPC under pushes:
     every per-robot value, the data and the summary equal the one-process run's."""
-    assert direct["data"].batch_size == torch.Size([5, 21])
-    assert direct["qp_counts"][0] == 5 * CFG.steps  # one QP per robot and step, all shards
+    assert direct.data.batch_size == torch.Size([5, 21])
+    assert direct.qp_counts[0] == 5 * CFG.steps  # one QP per robot and step, all shards
     _assert_identical(direct, _sharded(refs, mpc, "process"))
     # a model placed per shard (devices) tracks the same on the CPU
     _assert_identical(direct, _sharded(refs, mpc, "direct", devices=["cpu", "cpu"]))
@@ -90,8 +90,8 @@ def test_merged_shards_summarise_like_one_batch(refs) -> None:
     env.close()
     merged = track_sharded("go2", "flat", 0, ControllerSpec(fixed=replay_controller), refs,
                            cfg, 0.02, ShardConfig(references_per_shard=2), progress=False)
-    assert 0 < one["metrics"]["T_sur"] < 20  # a tight eps_fail: some robots fail
-    assert one["metrics"]["T_sur_ci"][0] < one["metrics"]["T_sur_ci"][1]
+    assert 0 < one.metrics["T_sur"] < 20  # a tight eps_fail: some robots fail
+    assert one.metrics["T_sur_ci"][0] < one.metrics["T_sur_ci"][1]
     _assert_identical(one, merged)
 
 
@@ -103,7 +103,7 @@ def test_one_shard_of_every_reference_is_the_one_batch_run(refs, mpc) -> None:
     env.close()
     merged = track_sharded("go2", "flat", 0, mpc, refs, CFG, 0.16,
                            ShardConfig(references_per_shard=8), progress=False)
-    assert one["qp_counts"] == (5 * CFG.steps, 0)
+    assert one.qp_counts == (5 * CFG.steps, 0)
     _assert_identical(one, merged)
 
 
@@ -117,10 +117,10 @@ def test_kicks_are_drawn_per_shard(refs) -> None:
     alone = track(env, replay_controller, refs[2:4], replace(CFG, seed=CFG.seed + 1),
                   eps_fail=0.16, progress=False)
     env.close()
-    assert torch.equal(sharded["data"]["state"][2:4], alone["data"]["state"])
+    assert torch.equal(sharded.data["state"][2:4], alone.data["state"])
     one = track_sharded("go2", "flat", 0, fixed, refs, CFG, 0.16,
                         ShardConfig(references_per_shard=5), progress=False)
-    assert not torch.equal(one["data"]["state"][2:4], alone["data"]["state"])
+    assert not torch.equal(one.data["state"][2:4], alone.data["state"])
 
 
 def test_shard_configs_are_checked() -> None:

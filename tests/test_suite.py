@@ -7,8 +7,8 @@ import pathlib
 import torch
 from tensordict import TensorDict
 
+from tkoop.algorithms import track_converge_selection, track_converge_stop
 from tkoop.data import DatasetMeta, TrajectoryDataset
-from tkoop.incremental import track_converge_selection, track_converge_stop
 from tkoop.robots import get_robot_spec
 from tkoop.suite import load_suite
 

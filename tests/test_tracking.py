@@ -21,13 +21,13 @@ def test_replay_from_the_exact_state_tracks_the_reference() -> None:
     env = make_tracking_env("go2", 4, steps=30)
     out = track(env, replay_controller, refs, TrackingConfig(steps=30, start_index=5),
                 eps_fail=0.16, progress=False)
-    metrics = out["metrics"]
+    metrics = out.metrics
     assert metrics["T_sur"] == 30
     assert metrics["E_JrPE"] < 1e-3 and metrics["E_RPE"] < 1e-3
     # walking on its feet the whole time: no fall, survival with falls = T_sur
     assert metrics["fall_share"] == 0 and metrics["T_sur_or_fall"] == 30
-    assert out["data"].batch_size == torch.Size([4, 31])
-    assert out["valid"].all()
+    assert out.data.batch_size == torch.Size([4, 31])
+    assert out.valid.all()
     env.close()
 
 
@@ -38,7 +38,7 @@ def test_noise_and_pushes_make_tracking_harder() -> None:
         env = make_tracking_env("go2", 4, steps=40)
         cfg = TrackingConfig(steps=40, start_index=5, push_velocity=push, push_interval_s=0.2)
         errors[push] = track(env, replay_controller, refs, cfg, eps_fail=0.16,
-                             progress=False)["metrics"]
+                             progress=False).metrics
         env.close()
     assert errors[0.0]["E_JrPE"] > 1e-3  # the noisy start shows
     assert errors[2.0]["E_RLVE"] > 2 * errors[0.0]["E_RLVE"]  # kicks of up to 2 m/s
@@ -82,7 +82,7 @@ def _joint_error(out: dict, refs, cfg: TrackingConfig) -> torch.Tensor:
     """(N, steps + 1) per-state joint error of the tracking data against the clean R,
     computed from the stored states (state s = k + 1 follows step k)."""
     span = slice(cfg.start_index, cfg.start_index + cfg.steps + 1)
-    return (out["data"]["state"][..., :12] - refs["state"][:, span, :12]).abs().mean(-1)
+    return (out.data["state"][..., :12] - refs["state"][:, span, :12]).abs().mean(-1)
 
 
 def test_failure_margin_keeps_exactly_that_many_states_after_the_failing_one() -> None:
@@ -104,13 +104,13 @@ def test_failure_margin_keeps_exactly_that_many_states_after_the_failing_one() -
     out = track(env, function_controller(off_course), refs, cfg, eps_fail=0.16, progress=False)
     env.close()
     error = _joint_error(out, refs, cfg)
-    t_sur = out["per_robot"]["T_sur"]
+    t_sur = out.per_robot["T_sur"]
     first_bad = int((error[0, 1:] > 0.16).float().argmax()) + 1  # state index, by hand
     assert 10 < first_bad < cfg.steps and int(t_sur[0]) == first_bad - 1
     assert bool((error[0, 1:first_bad] <= 0.16).all())
-    kept = out["valid"][0].nonzero().squeeze(-1)
+    kept = out.valid[0].nonzero().squeeze(-1)
     assert kept.tolist() == list(range(first_bad + cfg.failure_margin + 1))
-    assert bool(out["valid"][1:].all()) and t_sur[1:].tolist() == [cfg.steps] * 3
+    assert bool(out.valid[1:].all()) and t_sur[1:].tolist() == [cfg.steps] * 3
 
 
 def test_an_unstable_simulation_fails_the_robot_and_never_enters_the_data() -> None:
@@ -130,12 +130,12 @@ def test_an_unstable_simulation_fails_the_robot_and_never_enters_the_data() -> N
 
     out = track(env, function_controller(breaking), refs, cfg, eps_fail=0.16, progress=False)
     env.close()
-    assert out["per_robot"]["T_sur"].tolist() == [30, 8, 30, 30]
-    assert out["metrics"]["unstable_share"] == 0.25
-    assert out["valid"][1].nonzero().squeeze(-1).tolist() == list(range(9))
+    assert out.per_robot["T_sur"].tolist() == [30, 8, 30, 30]
+    assert out.metrics["unstable_share"] == 0.25
+    assert out.valid[1].nonzero().squeeze(-1).tolist() == list(range(9))
     # state 9 is the restart on the standing pose: far from the walking reference
     assert float(_joint_error(out, refs, cfg)[1, 9]) > float(_joint_error(out, refs, cfg)[1, 8])
-    assert bool(out["valid"][[0, 2, 3]].all())
+    assert bool(out.valid[[0, 2, 3]].all())
 
 
 def test_reference_box_confines_the_mpc_to_each_references_action_range() -> None:
@@ -170,7 +170,7 @@ def test_reference_box_confines_the_mpc_to_each_references_action_range() -> Non
     # an untrained model pushes against the box: some actions sit on a reference bound
     on_bound = ((acts - low[:, None]).abs() < 1e-6) | ((acts - high[:, None]).abs() < 1e-6)
     assert float(on_bound.float().mean()) > 0.05
-    assert out["metrics"]["qp_unconverged_share"] == 0.0
+    assert out.metrics["qp_unconverged_share"] == 0.0
 
 
 def test_start_state_reproduces_the_noisy_reference_state_quadruped_and_humanoid() -> None:

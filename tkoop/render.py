@@ -20,6 +20,7 @@ import os
 import pathlib
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -29,6 +30,9 @@ from tqdm import tqdm
 
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.rl.checkpoint import load_checkpoint, save_checkpoint
+
+if TYPE_CHECKING:
+    from tkoop.tracking import TrackingResult
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 GHOST_RGBA = (0.35, 0.75, 1.0, 0.35)  # the reference pose
@@ -80,23 +84,23 @@ class TrackingClip:
         return int(self.reference_mj_state.shape[1]) - 1
 
 
-def clip_row(label: str, tracked: dict, k: int) -> RowStates:
+def clip_row(label: str, tracked: TrackingResult, k: int) -> RowStates:
     """The first ``k`` robots of a :func:`tkoop.tracking.track` output."""
-    error = (tracked["joint_pos"][:k] - tracked["ref_joint_pos"][:k]).abs().mean(-1)
-    return RowStates(label, tracked["data"]["mj_state"][:k].double().cpu().clone(),
-                     error.cpu().clone(), tracked["per_robot"]["T_sur"][:k].cpu().clone())
+    error = (tracked.joint_pos[:k] - tracked.ref_joint_pos[:k]).abs().mean(-1)
+    return RowStates(label, tracked.data["mj_state"][:k].double().cpu().clone(),
+                     error.cpu().clone(), tracked.per_robot["T_sur"][:k].cpu().clone())
 
 
-def clip_of(tracked: dict[str, dict], protocol: str, eps_fail: float, k: int
+def clip_of(tracked: dict[str, TrackingResult], protocol: str, eps_fail: float, k: int
             ) -> TrackingClip:
     """A clip of the first ``k`` references from :func:`tkoop.tracking.track` outputs of the
     same references, one per row label (in display order)."""
     first = next(iter(tracked.values()))
-    scene = first["scene"]
+    scene = first.scene
     return TrackingClip(robot=scene["robot"], terrain=scene["terrain"],
                         terrain_seed=int(scene["terrain_seed"]), eps_fail=float(eps_fail),
                         control_dt=float(scene["control_dt"]), protocol=protocol,
-                        reference_mj_state=first["reference_mj_state"][:k].double().clone(),
+                        reference_mj_state=first.reference_mj_state[:k].double().clone(),
                         rows=[clip_row(label, out, k) for label, out in tracked.items()])
 
 

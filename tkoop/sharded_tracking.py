@@ -43,7 +43,14 @@ from tqdm import tqdm
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.metrics.tracking import summarize
 from tkoop.options import SHARD_BACKENDS
-from tkoop.tracking import TrackingConfig, make_tracking_env, model_controller, run_extras, track
+from tkoop.tracking import (
+    TrackingConfig,
+    TrackingResult,
+    make_tracking_env,
+    model_controller,
+    run_extras,
+    track,
+)
 
 BACKENDS = SHARD_BACKENDS
 
@@ -120,7 +127,7 @@ class TrackingShard:
     state_orientation: str | None = None  # the state's orientation block (None: the paper's)
 
 
-def track_shard(shard: TrackingShard) -> dict:
+def track_shard(shard: TrackingShard) -> TrackingResult:
     """Tracks one shard (what every backend's worker runs)."""
     previous = torch.get_num_threads()
     torch.set_num_threads(shard.threads)
@@ -153,26 +160,26 @@ _CAT_KEYS = ("data", "valid", "joint_pos", "ref_joint_pos", "reference_mj_state"
              "unstable_at", "fallen_at")
 
 
-def merge_tracking(outs: Sequence[dict], steps: int) -> dict:
-    """One :func:`~tkoop.tracking.track` output from the shards' outputs, in shard order:
+def merge_tracking(outs: Sequence[TrackingResult], steps: int) -> TrackingResult:
+    """One :func:`~tkoop.tracking.track` result from the shards' results, in shard order:
     per-robot values and data concatenated, summaries recomputed over all robots."""
     if not outs:
         raise TkoopDataError("no shard outputs to merge")
-    per_robot = {k: torch.cat([o["per_robot"][k] for o in outs]) for k in outs[0]["per_robot"]}
-    counts = [o["qp_counts"] for o in outs]
+    per_robot = {k: torch.cat([o.per_robot[k] for o in outs]) for k in outs[0].per_robot}
+    counts = [o.qp_counts for o in outs]
     qp_counts = None if any(c is None for c in counts) else \
         (sum(c[0] for c in counts), sum(c[1] for c in counts))
-    merged = {k: torch.cat([o[k] for o in outs]) for k in _CAT_KEYS}
+    merged = {k: torch.cat([getattr(o, k) for o in outs]) for k in _CAT_KEYS}
     metrics = {**summarize(per_robot), **run_extras(per_robot["T_sur"], merged["unstable_at"],
                                                     merged["fallen_at"], steps, qp_counts)}
-    return {**merged, "metrics": metrics, "per_robot": per_robot, "qp_counts": qp_counts,
-            "scene": outs[0]["scene"]}
+    return TrackingResult(**merged, metrics=metrics, per_robot=per_robot, qp_counts=qp_counts,
+                          scene=outs[0].scene)
 
 
-def _run(shards: list[TrackingShard], config: ShardConfig, progress: bool) -> list[dict]:
+def _run(shards: list[TrackingShard], config: ShardConfig, progress: bool) -> list[TrackingResult]:
     bar = tqdm(total=sum(s.refs.batch_size[0] for s in shards), unit="ref",
                desc=f"track x{config.workers} ({config.backend})", disable=not progress)
-    outs: list[dict] = []
+    outs: list[TrackingResult] = []
     if config.backend == "direct" or (config.workers == 1 and config.backend != "ray"):
         for shard in shards:
             outs.append(track_shard(shard))
@@ -192,7 +199,7 @@ def _run(shards: list[TrackingShard], config: ShardConfig, progress: bool) -> li
         if gpu:  # Ray hides the GPUs from a task that asks for none; it sees its own as cuda
             shards = [replace(s, device="cuda") for s in shards]
         remote = ray.remote(num_cpus=config.threads, num_gpus=1 if gpu else 0)(track_shard)
-        results: dict[int, dict] = {}
+        results: dict[int, TrackingResult] = {}
         pending: dict[Any, int] = {}
 
         def collect_one() -> None:
@@ -215,7 +222,7 @@ def _run(shards: list[TrackingShard], config: ShardConfig, progress: bool) -> li
 def track_sharded(robot: str, terrain: str, env_seed: int, controller: ControllerSpec,
                   refs: TensorDict, cfg: TrackingConfig, eps_fail: float,
                   config: ShardConfig, progress: bool = True,
-                  state_orientation: str | None = None) -> dict:
+                  state_orientation: str | None = None) -> TrackingResult:
     """Tracks ``refs`` [N, L] in shards of ``config.references_per_shard`` (see the module
     doc); the same output as :func:`~tkoop.tracking.track`. ``state_orientation``: the
     state's orientation block (:class:`tkoop.robots.StateLayout`; None: the paper's)."""

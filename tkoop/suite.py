@@ -9,8 +9,8 @@
   (``increment_offsets``), so one reference yields several 200-step windows of D_incre.
 
 :class:`SuiteRunner` turns a method's configuration into the ``train`` / ``track`` /
-``evaluate`` callables of :class:`tkoop.incremental.IncrementalLearner`; what ``evaluate``
-stores in each :class:`~tkoop.incremental.IterationRecord` reads back as a
+``evaluate`` callables of :class:`tkoop.algorithms.IncrementalLearner`; what ``evaluate``
+stores in each :class:`~tkoop.algorithms.IterationRecord` reads back as a
 :class:`HeldOutEvaluation`.
 """
 
@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from tkoop.algorithms.dagger import dagger_through_mpc
 from tkoop.control.box_qp import check_scaling
 from tkoop.control.learning import (
     DemonstrationRecorder,
@@ -32,7 +33,6 @@ from tkoop.control.learning import (
     LearnedMPCCost,
     MPCImitationLoss,
     demonstrations,
-    fit_through_mpc,
 )
 from tkoop.data import TrajectoryDataset, TrajectoryUnion
 from tkoop.data.dataset import STD_FLOOR, floored_std
@@ -46,6 +46,7 @@ from tkoop.robots.spec import StateLayout
 from tkoop.sharded_tracking import ControllerSpec, ShardConfig, track_sharded
 from tkoop.tracking import (
     TrackingConfig,
+    TrackingResult,
     make_tracking_env,
     model_controller,
     references_tensor,
@@ -58,7 +59,7 @@ from tkoop.training import TrainConfig, train_world_model
 class HeldOutEvaluation:
     """One model on the suite's held-out data: E_pre(k) on held-out D(0) and the tracking
     of the held-out references (plain protocol). Stored as JSON in
-    :attr:`IterationRecord.evaluation <tkoop.incremental.IterationRecord.evaluation>`."""
+    :attr:`IterationRecord.evaluation <tkoop.algorithms.IterationRecord.evaluation>`."""
 
     E_pre: dict[str, float]  # str(k) -> E_pre(k), in D(0)'s units
     tracking: dict[str, Any]  # tracking metrics (T_sur, E_JrPE, ..., *_ci)
@@ -79,7 +80,7 @@ class HeldOutEvaluation:
 
     @classmethod
     def of(cls, record) -> HeldOutEvaluation:
-        """The evaluation stored in an :class:`~tkoop.incremental.IterationRecord`."""
+        """The evaluation stored in an :class:`~tkoop.algorithms.IterationRecord`."""
         return cls.from_json(record.evaluation)
 
 
@@ -177,7 +178,7 @@ class ControlConfig:
 
 
 class SuiteRunner:
-    """The callables of :class:`~tkoop.incremental.IncrementalLearner` for one method.
+    """The callables of :class:`~tkoop.algorithms.IncrementalLearner` for one method.
 
     ``normalization``: ``"current"`` normalises each T(j) with the state statistics of its
     own D(j) (the authors' code recomputes them every iteration); ``"initial"`` keeps D(0)'s
@@ -238,7 +239,7 @@ class SuiteRunner:
         return self.controller_spec(model).build(env, self.tracking.seed)
 
     def track(self, model: nn.Module | None, refs: TensorDict, push: float = 0.0,
-              controller=None, one_batch: bool = False) -> dict:
+              controller=None, one_batch: bool = False) -> TrackingResult:
         """Tracks ``refs`` with the MPC of ``model`` (or with ``controller``), in one batch
         or, with ``shards`` (unless ``one_batch``: a controller that records what it sees
         must stay in this process), over workers (:mod:`tkoop.sharded_tracking`)."""
@@ -274,10 +275,10 @@ class SuiteRunner:
         ``training_data`` = (D(j), ids) feeds Eq. 6 while the model learns.
 
         DAgger (``dagger_rounds`` > 0, with the ``expert`` controller that made the
-        references, e.g. :class:`tkoop.tracking.ppo_controller`): after each fit, the MPC as
-        learned so far tracks the increment references (plain protocol), the states it
-        visits before each robot fails are labelled with the expert's actions
-        (:class:`~tkoop.control.learning.DemonstrationRecorder`, every ``demo_stride``-th
+        references, e.g. :class:`tkoop.tracking.ppo_controller`;
+        :func:`tkoop.algorithms.dagger_through_mpc`): after each fit, the MPC as learned so
+        far tracks the increment references (plain protocol), the states it visits before
+        each robot fails are labelled with the expert's actions (every ``demo_stride``-th
         step) and added to the demonstrations, and the fit continues on the union
         (``cfg.steps`` more, a fresh Adam). Returns the model, the control config with the
         (learned) weights and the history (its rows name their ``round``, the size of the
@@ -308,24 +309,24 @@ class SuiteRunner:
                 generator=torch.Generator().manual_seed(cfg.seed),
                 weighting=self.train_cfg.replay_weighting)
             kstep, batches = build_loss(self.method, model, self.model_cfg), buffer.sample
-        history, collected = [], {}
-        for r in range(dagger_rounds + 1):
-            if r > 0:  # DAgger: the current MPC's visited states, labelled by the expert
-                control = self._learned_control(cost, cfg)
-                recorder = DemonstrationRecorder(model_controller(
-                    self.method, model.eval(), loss.u_min, loss.u_max, self.tracking.horizon,
-                    Q=control.Q, R=control.R, S=control.S, qp_scaling=control.qp_scaling),
-                    expert, self.action_dim)
-                out = self.track(None, self.suite.increment_refs, controller=recorder,
-                                 one_batch=True)
-                demos = demos.cat(recorder.demonstrations(out["per_robot"]["T_sur"],
-                                                          stride=demo_stride))
-                collected = {"collected_T_sur": float(out["metrics"]["T_sur"])}
-            rows = fit_through_mpc(loss, demos, replace(cfg, seed=cfg.seed + r),
-                                   kstep_loss=kstep, kstep_batches=batches,
-                                   progress=self.progress)
-            history += [{**row, "round": r, "demonstrations": len(demos), **collected}
-                        for row in rows]
+
+        def collect(r: int) -> tuple:
+            """The MPC as learned so far tracks the increment references; the states it
+            visits before each robot fails, labelled by the expert."""
+            control = self._learned_control(cost, cfg)
+            recorder = DemonstrationRecorder(model_controller(
+                self.method, model.eval(), loss.u_min, loss.u_max, self.tracking.horizon,
+                Q=control.Q, R=control.R, S=control.S, qp_scaling=control.qp_scaling),
+                expert, self.action_dim)
+            out = self.track(None, self.suite.increment_refs, controller=recorder,
+                             one_batch=True)
+            return (recorder.demonstrations(out.per_robot["T_sur"], stride=demo_stride),
+                    {"collected_T_sur": out.T_sur})
+
+        history = dagger_through_mpc(loss, demos, cfg, rounds=dagger_rounds,
+                                     collect=collect if dagger_rounds else None,
+                                     kstep_loss=kstep, kstep_batches=batches,
+                                     progress=self.progress)
         return model.eval(), self._learned_control(cost, cfg), history
 
     def _learned_control(self, cost: LearnedMPCCost, cfg: ImitationConfig) -> ControlConfig:
@@ -335,7 +336,7 @@ class SuiteRunner:
         learned = cost.as_config()
         return replace(self.control, Q=learned["Q"], R=learned["R"], S=learned["S"])
 
-    def track_increment_refs(self, model: nn.Module) -> dict:
+    def track_increment_refs(self, model: nn.Module) -> TrackingResult:
         return self.track(model, self.suite.increment_refs)
 
     def evaluate(self, model: nn.Module) -> dict:
@@ -344,8 +345,8 @@ class SuiteRunner:
         epre = kstep_prediction_error(model, self.suite.held_out, ks=self.ks,
                                       normalizer=self.suite.normalizer)
         out = self.track(model, self.suite.eval_refs)
-        metrics = out["metrics"]
+        metrics = out.metrics
         # one reference's joint trajectories (Figure 3), so a later report needs no rerun
-        example = (out["joint_pos"][0].tolist(), out["ref_joint_pos"][0].tolist())
+        example = (out.joint_pos[0].tolist(), out.ref_joint_pos[0].tolist())
         return HeldOutEvaluation({str(k): v for k, v in epre.items()}, metrics,
                                  example).to_json()

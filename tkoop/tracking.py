@@ -42,7 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -86,6 +86,37 @@ class TrackingConfig:
 
 
 BOUNDS = TRACKING_BOUNDS
+
+
+@dataclass(frozen=True)
+class TrackingResult:
+    """What :func:`track` returns for N references tracked ``steps`` control steps.
+
+    ``metrics`` is the summary (:mod:`tkoop.metrics.tracking`: T_sur and the errors of
+    Appendix E.4 with 95 % intervals; the fall share, ``T_sur_or_fall``, ``unstable_share``
+    and, under a QP, ``qp_unconverged_share``: :func:`run_extras`); ``per_robot`` the
+    same per robot, (N,) each."""
+
+    metrics: dict[str, Any]
+    per_robot: dict[str, torch.Tensor]
+    data: TensorDict  # [N, steps + 1]: state index s = 0 is the start, s = k + 1 follows step k
+    valid: torch.Tensor  # [N, steps + 1] bool: the rows kept for D_incre
+    unstable_at: torch.Tensor  # (N,) first step the simulation went unstable; steps: never
+    fallen_at: torch.Tensor  # (N,) first step the robot had fallen; steps: never
+    qp_counts: tuple[int, int] | None  # (QP solves, unconverged ones); None without a QP
+    joint_pos: torch.Tensor  # [N, steps, J] measured joint positions [rad]
+    ref_joint_pos: torch.Tensor  # [N, steps, J] the clean reference's
+    reference_mj_state: torch.Tensor  # [N, steps + 1, nstate] the clean reference, as data
+    scene: dict[str, Any]  # robot, terrain, terrain_seed, control_dt (what tkoop.render needs)
+
+    @property
+    def T_sur(self) -> float:
+        """The paper's survival time [control steps], mean over the references."""
+        return float(self.metrics["T_sur"])
+
+    @property
+    def num_references(self) -> int:
+        return int(self.unstable_at.shape[0])
 
 
 def references_tensor(trajectories: list[TensorDict]) -> TensorDict:
@@ -308,18 +339,9 @@ def run_extras(t_sur: torch.Tensor, unstable_at: torch.Tensor, fallen_at: torch.
 
 @torch.no_grad()
 def track(env: LeggedEnv, controller: TrackingController, refs: TensorDict,
-          cfg: TrackingConfig, eps_fail: float, progress: bool = True) -> dict:
-    """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state).
-
-    Returns ``metrics`` (summary with intervals, see :mod:`tkoop.metrics.tracking`, plus
-    ``unstable_share`` and, for MPC controllers, ``qp_unconverged_share``), ``per_robot``,
-    ``data`` [N, steps + 1] and ``valid`` (the D_incre rows), ``joint_pos`` and
-    ``ref_joint_pos`` [N, steps, J], the clean reference's ``reference_mj_state``
-    [N, steps + 1] aligned with ``data``, the ``scene`` (robot, terrain, terrain_seed,
-    control_dt) that :mod:`tkoop.render` needs to render the run, and what the summary's
-    extras are made of (:func:`run_extras`): ``unstable_at`` and ``fallen_at`` (N,) (the
-    first unstable / fallen step, ``steps``: never) and ``qp_counts`` (solves, unconverged;
-    None without a QP)."""
+          cfg: TrackingConfig, eps_fail: float, progress: bool = True) -> TrackingResult:
+    """Tracks ``refs`` [N, L] (keys state, state_noisy, action, command, mj_state) with
+    ``controller``, one robot a reference (:class:`TrackingResult`)."""
     cfg.validate()
     n, length = refs.batch_size
     if n != env.num_envs:
@@ -379,12 +401,13 @@ def track(env: LeggedEnv, controller: TrackingController, refs: TensorDict,
     data = TensorDict(state=states, action=torch.stack(actions, 1), mj_state=mj_states,
                       command=refs["command"][:, cfg.start_index:cfg.start_index + 1].expand(
                           n, cfg.steps + 1, -1), batch_size=[n, cfg.steps + 1])
-    return {"metrics": metrics, "per_robot": result.per_robot, "data": data, "valid": keep,
-            "unstable_at": unstable_at, "fallen_at": fallen_at, "qp_counts": qp_counts,
-            "joint_pos": measured.joint_pos, "ref_joint_pos": reference.joint_pos,
-            "reference_mj_state": refs["mj_state"][:, span.start - 1:span.stop],
-            "scene": {"robot": env.robot.spec.name, "terrain": env.terrain,
-                      "terrain_seed": env.cfg.terrain_seed, "control_dt": env.control_dt}}
+    return TrackingResult(
+        metrics=metrics, per_robot=result.per_robot, data=data, valid=keep,
+        unstable_at=unstable_at, fallen_at=fallen_at, qp_counts=qp_counts,
+        joint_pos=measured.joint_pos, ref_joint_pos=reference.joint_pos,
+        reference_mj_state=refs["mj_state"][:, span.start - 1:span.stop],
+        scene={"robot": env.robot.spec.name, "terrain": env.terrain,
+               "terrain_seed": env.cfg.terrain_seed, "control_dt": env.control_dt})
 
 
 def make_tracking_env(robot: str, num_envs: int, terrain: str = "flat", steps: int = 200,

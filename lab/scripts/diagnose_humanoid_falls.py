@@ -97,7 +97,7 @@ def main() -> None:
     runner = runner_for(cfg, suite, "incremental")
     out = runner.track(model, refs, 0.0, controller)
     steps = int(cfg.tracking.steps)
-    first = out["fallen_at"]
+    first = out.fallen_at
     fell = first < steps
     start = int(cfg.tracking.start_index)
     noise = refs["state_noisy"][:, start] - refs["state"][:, start]

@@ -94,7 +94,7 @@ def main() -> None:
                 recorder = RecordedClusters(original, hold=rule == "held")
                 model.cluster = recorder
                 out = runner.track(model, suite.eval_refs, push, one_batch=True)
-                m, t_sur = out["metrics"], out["per_robot"]["T_sur"].double().cpu()
+                m, t_sur = out.metrics, out.per_robot["T_sur"].double().cpu()
                 used = recorder.clusters()
                 solves = used[torch.arange(used.shape[1])[None] < t_sur[:, None]]
                 cells = ["-", "-", "-"]

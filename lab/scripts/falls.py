@@ -43,7 +43,7 @@ def main() -> None:
         j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
         runner, model, controller = row_tracker(cfg, suite, learners, name, j, runs)
         for push in args.pushes:
-            m = runner.track(model, suite.eval_refs, push, controller)["metrics"]
+            m = runner.track(model, suite.eval_refs, push, controller).metrics
             ci, fci = m["T_sur_ci"], m["T_sur_or_fall_ci"]
             lines.append(f"| {LABELS[name]} | {'plain' if push == 0 else f'push {push:g} m/s'}"
                          f" | {m['T_sur']:.1f} [{ci[0]:.1f}, {ci[1]:.1f}] | "

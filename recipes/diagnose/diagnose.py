@@ -201,10 +201,10 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
     start = time.perf_counter()
     for push in protocols:
         out["tracking"][f"eval, push {float(push)}"] = runner.track(
-            model, suite.eval_refs, float(push), controller)["metrics"]
+            model, suite.eval_refs, float(push), controller).metrics
     windows = suite.increment_refs[:int(increment_windows)]
     out["tracking"]["increment, push 0.0"] = runner.track(model, windows, 0.0,
-                                                          controller)["metrics"]
+                                                          controller).metrics
     out["seconds"] = time.perf_counter() - start
     return out
 

@@ -12,7 +12,7 @@ Stages (each resumable: rerun the same command after an interruption):
 
 1. datasets: D(0) and R-hat from the committed walking policy (``recipes/datasets``), kept
    when they exist;
-2. world models, one chain each (:class:`tkoop.incremental.IncrementalLearner`, one
+2. world models, one chain each (:class:`tkoop.algorithms.IncrementalLearner`, one
    wandb/CSV run per chain and seed): Algorithm 1 (``incremental``) and its two ablations
    (``no_data_increment``, ``no_dim_increment``, sharing its T(0)), each run for all
    ``algorithm.max_iterations`` increments so that they compare at equal iteration counts;

@@ -118,11 +118,11 @@ def main(cfg: DictConfig) -> None:
             track_cfg = TrackingConfig(**cfg.tracking, push_velocity=float(push))
             out_row = track(env, controller, refs, track_cfg, eps_fail, progress=False)
             env.close()
-            metrics = dict(out_row["metrics"])
+            metrics = dict(out_row.metrics)
             metrics["seconds"] = time.perf_counter() - start
             results.setdefault(row, {})[str(push)] = metrics
             if float(push) == 0.0:
-                example[row] = (out_row["joint_pos"][0], out_row["ref_joint_pos"][0])
+                example[row] = (out_row.joint_pos[0], out_row.ref_joint_pos[0])
             if clip_k and float(push) in clip_tracks:  # the clip shows these very robots
                 clip_tracks[float(push)][row] = out_row
             print(f"{row:12s} push {push}: T_sur {metrics['T_sur']:.1f}, E_JrPE "

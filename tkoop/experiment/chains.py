@@ -13,11 +13,11 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 
+from tkoop.algorithms import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment.configs import load_reproduce_config
 from tkoop.experiment.rows import CHAINS, ROWS, Row
 from tkoop.experiment.settings import file_lock, stamp_new_chain
-from tkoop.incremental import IncrementalConfig, IncrementalLearner, track_converge_selection
 from tkoop.methods import MethodConfig, load_model, model_payload
 from tkoop.robots import get_robot_spec
 from tkoop.sharded_tracking import shard_config

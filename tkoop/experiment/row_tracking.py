@@ -146,16 +146,16 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
                 out["example"] = tuple(torch.tensor(x) for x in evaluation.example)
                 continue
             tracked = runner.track(model, suite.eval_refs, float(push), controller)
-            out["eval"][str(push)] = tracked["metrics"]
+            out["eval"][str(push)] = tracked.metrics
             if float(push) == 0.0:
-                out["example"] = (tracked["joint_pos"][0], tracked["ref_joint_pos"][0])
+                out["example"] = (tracked.joint_pos[0], tracked.ref_joint_pos[0])
             save_checkpoint(partial, {**out, "seconds": before + time.perf_counter() - start})
             fault_point("protocol", push)
         if record and record.increment_tracking is not None:
             out["increment"] = record.increment_tracking
         elif track_increment_refs(cfg) == "all":
             out["increment"] = runner.track(model, suite.increment_refs, 0.0,
-                                            controller)["metrics"]
+                                            controller).metrics
         out["seconds"] = before + time.perf_counter() - start
         out["code"] = CODE_VERSION
         save_checkpoint(path, out)

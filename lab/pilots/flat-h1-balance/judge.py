@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import pathlib
 
-from tkoop.incremental import IterationRecord, track_converge_selection
+from tkoop.algorithms import IterationRecord, track_converge_selection
 from tkoop.metrics.tracking import wilson_interval
 
 HERE = pathlib.Path(__file__).resolve().parent

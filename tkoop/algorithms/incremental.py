@@ -19,9 +19,9 @@ the loop is independent of the robot, model and controller:
   schedule (the authors' epochs 50/40/30/30); ``checkpoint`` is a file it may keep its
   partial state in, to resume a stopped training epoch by epoch
   (:func:`tkoop.training.train_world_model`), deleted once ``models/T{j}.pt`` is saved;
-- ``track(model) -> dict``: :func:`tkoop.tracking.track` of the *increment* references
-  (keys ``metrics``, ``data`` [N, T], ``valid`` [N, T]): its data become D_incre, its
-  T_sur decides TrackConverge;
+- ``track(model) -> TrackingResult``: :func:`tkoop.tracking.track` of the *increment*
+  references (its ``metrics``, ``data`` [N, T] and ``valid`` [N, T] are read): its data
+  become D_incre, its T_sur decides TrackConverge;
 - ``evaluate(model) -> dict``: any further per-iteration figures (E_pre(k) on held-out
   D(0), tracking of the held-out references; JSON-serialisable).
 
@@ -30,8 +30,9 @@ Each iteration leaves one :class:`IterationRecord` in ``records`` (and in ``stat
 The ablations of Sections 4.4-4.5 are switches: ``data_increment=False`` keeps D = D(0),
 ``dimension_increment=False`` keeps n = n(0). A baseline is ``max_iterations=0``.
 
-Resumable, with nothing lost or duplicated. Everything an iteration produces is written
-atomically before the iteration's record: ``models/T{j}.pt``, ``tracking/T{j}.pt``, then
+The loop is here; its files are :class:`tkoop.storage.ChainStore`'s. Resumable, with
+nothing lost or duplicated. Everything an iteration produces is written atomically before
+the iteration's record: ``models/T{j}.pt``, ``tracking/T{j}.pt``, then
 ``state.json`` (the records). D_incre rows are appended in place to ``increments/`` (a
 :class:`~tkoop.data.TrajectoryDataset`) and each record stores that dataset's row count;
 a restarted run first truncates ``increments/`` to the last record's count, then re-does
@@ -46,30 +47,24 @@ work and before its result is saved (:func:`tkoop.rl.checkpoint.fault_point`);
 
 from __future__ import annotations
 
-import json
 import math
 import pathlib
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
-from tensordict import TensorDictBase
 from torch import nn
 
-from tkoop.atomic import write_json_atomic
-from tkoop.data import DatasetMeta, TrajectoryDataset, TrajectoryUnion
+from tkoop.data import TrajectoryDataset, TrajectoryUnion
 from tkoop.errors import TkoopConfigError, TkoopDataError
 from tkoop.options import SELECTION_SCORES
-from tkoop.rl.checkpoint import (
-    fault_point,
-    load_checkpoint,
-    save_checkpoint,
-    tensordict_from_plain,
-    tensordict_to_plain,
-)
+from tkoop.rl.checkpoint import fault_point
+from tkoop.storage import ChainStore
+
+if TYPE_CHECKING:
+    from tkoop.tracking import TrackingResult
 
 
 @dataclass
@@ -142,12 +137,13 @@ class IterationRecord:
 
 
 TrainFn = Callable[..., tuple[nn.Module, dict]]  # (n, D, traj_ids, iteration=j, checkpoint=p)
-TrackFn = Callable[[nn.Module], dict]
+TrackFn = Callable[[nn.Module], "TrackingResult"]  # tkoop.tracking.TrackingResult
 EvaluateFn = Callable[[nn.Module], dict]
 
 
 class IncrementalLearner:
-    """Algorithm 1 for one method and seed, checkpointed in ``run_dir`` (see module doc).
+    """Algorithm 1 for one method and seed, its files in ``run_dir``
+    (:class:`tkoop.storage.ChainStore`; see the module doc).
 
     ``initial`` is D(0) and ``initial_train_ids`` the trajectories of it to train on (the
     rest stay held out for E_pre). ``save_model(model, summary) -> payload`` and
@@ -166,16 +162,14 @@ class IncrementalLearner:
         # references; only right where nothing reads its T_sur (TrackConverge cannot fire
         # there and no D_incre follows), e.g. an ablation reported at its last iteration
         self.track_last = track_last
-        self.dir = pathlib.Path(run_dir)
+        self.store = ChainStore(run_dir)
         self.initial, self.train_ids, self.cfg = initial, torch.as_tensor(initial_train_ids), cfg
         self._train, self._track, self._evaluate = train, track, evaluate
         self._save_model, self._load_model = save_model, load_model
         self.loggers, self.name = loggers, name
-        self.dir.mkdir(parents=True, exist_ok=True)
         self.records: list[IterationRecord] = []
-        state = self.dir / "state.json"
-        if state.is_file():
-            saved = json.loads(state.read_text())
+        saved = self.store.read_state()
+        if saved is not None:
             # fields added after a run was started take their defaults (the old behaviour)
             saved_cfg = {**asdict(IncrementalConfig()), **saved["config"]}
             if saved_cfg != asdict(cfg) or saved["initial_steps"] != len(initial):
@@ -184,6 +178,10 @@ class IncrementalLearner:
                     f"D(0) of {saved['initial_steps']} rows): pick a new run directory, or "
                     f"delete this one to start over")
             self.records = [IterationRecord.from_json(r) for r in saved["records"]]
+
+    @property
+    def dir(self) -> pathlib.Path:
+        return self.store.dir
 
     # ------------------------------------------------------------------ public
     @property
@@ -210,7 +208,7 @@ class IncrementalLearner:
             -math.inf if scores[r.iteration] is None else scores[r.iteration], -r.iteration))
 
     def model(self, iteration: int) -> nn.Module:
-        return self._load_model(load_checkpoint(self._model_path(iteration)))
+        return self._load_model(self.store.load_model(iteration))
 
     def bootstrap(self, other: IncrementalLearner, iterations: int = 1) -> None:
         """Starts from ``other``'s first ``iterations`` iterations (models, tracking data,
@@ -219,18 +217,8 @@ class IncrementalLearner:
         if self.records or not other.records:
             return
         copied = other.records[:iterations]
-        for record in copied:
-            for kind in ("models", "tracking"):
-                source = other.dir / kind / f"T{record.iteration}.pt"
-                if source.is_file():
-                    (self.dir / kind).mkdir(exist_ok=True)
-                    shutil.copyfile(source, self.dir / kind / source.name)
-        if copied[-1].increment_steps > 0:
-            # dirs_exist_ok: a bootstrap killed before its commit is simply redone
-            shutil.copytree(other.dir / "increments", self.dir / "increments",
-                            dirs_exist_ok=True)
-            increments = TrajectoryDataset.load(self.dir / "increments")
-            increments.truncate(copied[-1].increment_steps)
+        self.store.copy_from(other.store, [r.iteration for r in copied],
+                             copied[-1].increment_steps)
         keep_data = self.cfg.data_increment and other.cfg.data_increment
         self.records = [r if keep_data else replace(r, increment_steps=0) for r in copied]
         self._commit()
@@ -242,7 +230,7 @@ class IncrementalLearner:
         """Runs (or resumes) Algorithm 1 until TrackConverge or ``max_iterations``, or
         until ``iterations`` records exist (e.g. 1: T(0) alone, which a later call
         continues)."""
-        increments = self._increments()
+        increments = self.store.increments()
         if increments is not None:
             increments.truncate(self.records[-1].increment_steps if self.records else 0)
         elif self.records and self.records[-1].increment_steps:
@@ -272,7 +260,7 @@ class IncrementalLearner:
     def training_data(self, iteration: int) -> tuple[TrajectoryUnion, torch.Tensor]:
         """(D(j), trajectory ids trained on) of a finished iteration j: D(0)'s training split
         and the D_incre rows that existed when T(j) was trained."""
-        return self._union(self._increments(), self.records[iteration].increment_steps)
+        return self._union(self.store.increments(), self.records[iteration].increment_steps)
 
     def _union(self, increments: TrajectoryDataset | None, steps: int
                ) -> tuple[TrajectoryUnion, torch.Tensor]:
@@ -285,16 +273,14 @@ class IncrementalLearner:
                    ) -> IterationRecord:
         inc_steps = len(increments) if increments is not None else 0
         data, ids = self._union(increments, inc_steps)
-        path = self._model_path(j)
-        if path.is_file():
-            payload = load_checkpoint(path)
+        if self.store.has_model(j):
+            payload = self.store.load_model(j)
             model, summary = self._load_model(payload), payload["summary"]
         else:
-            partial = path.with_name(f"T{j}.partial.pt")
-            model, summary = self._train(n, data, ids, iteration=j, checkpoint=partial)
+            model, summary = self._train(n, data, ids, iteration=j,
+                                         checkpoint=self.store.partial_model_path(j))
             fault_point("train", j)
-            save_checkpoint(path, {**self._save_model(model, summary), "summary": summary})
-            partial.unlink(missing_ok=True)
+            self.store.save_model(j, {**self._save_model(model, summary), "summary": summary})
         model.eval()
         record = IterationRecord(
             iteration=j, latent_dim=n, increment_steps=inc_steps,
@@ -306,18 +292,16 @@ class IncrementalLearner:
         record.evaluation = self._evaluate(model)
         return record
 
-    def _tracking(self, j: int, model: nn.Module) -> dict:
-        path = self.dir / "tracking" / f"T{j}.pt"
-        if path.is_file():  # the data [N, T] are stored as plain tensors (no pickled class)
-            cached = load_checkpoint(path)
-            data = cached["data"]  # a cache written before that holds the TensorDict itself
-            return {**cached, "data": data if isinstance(data, TensorDictBase)
-                    else tensordict_from_plain(data)}
-        out = self._track(model)
+    def _tracking(self, j: int, model: nn.Module) -> dict[str, Any]:
+        """T(j)'s tracking of the increment references (``metrics``, ``data``, ``valid``):
+        saved once, never tracked again."""
+        cached = self.store.load_tracking(j)
+        if cached is not None:
+            return cached
+        result = self._track(model)
         fault_point("track", j)
-        out = {"metrics": out["metrics"], "data": out["data"], "valid": out["valid"]}
-        save_checkpoint(path, {**out, "data": tensordict_to_plain(out["data"])})
-        return out
+        self.store.save_tracking(j, result.metrics, result.data, result.valid)
+        return {"metrics": result.metrics, "data": result.data, "valid": result.valid}
 
     def _append_increment(self, j: int, increments: TrajectoryDataset | None
                           ) -> TrajectoryDataset:
@@ -325,17 +309,10 @@ class IncrementalLearner:
         tracked = self._tracking(j - 1, self.model(j - 1))
         data, valid = tracked["data"], tracked["valid"]
         if increments is None:
-            meta = DatasetMeta(kind="increment", robot=self.initial.meta.robot,
-                               terrain=self.initial.meta.terrain,
-                               state_layout=self.initial.meta.state_layout,
-                               action_dim=self.initial.meta.action_dim,
-                               scale=self.initial.meta.scale, seed=self.initial.meta.seed,
-                               policy_sha256=self.initial.meta.policy_sha256,
-                               extra={"source": str(self.initial.path)})
             keys = [k for k in self.initial.rows.keys() if k not in ("traj_id", "step")
                     and k in data.keys()]
-            increments = TrajectoryDataset.create(
-                self.dir / "increments", meta, data[0, 0].select(*keys),
+            increments = self.store.create_increments(
+                self.initial, data[0, 0].select(*keys),
                 capacity=max(1, self.cfg.max_iterations) * data.numel())
         increments.extend(data.select(*[k for k in increments.rows.keys()
                                         if k not in ("traj_id", "step")]), valid)
@@ -343,11 +320,11 @@ class IncrementalLearner:
 
     def _rebuild_increments(self) -> TrajectoryDataset:
         """D_incre(1..j) of the finished iterations again, when ``increments/`` is gone (a
-        run moved to another machine without it: ``lab/queue/carry_queue.sh``): D_incre(i)
-        is T(i-1)'s tracking of the increment references, read from ``tracking/T{i-1}.pt``
-        or, where that is gone too, tracked again from ``models/T{i-1}.pt`` (seeded: the
-        same data on one machine, equal to rounding on another). Refused when the rows
-        rebuilt differ in number from the records'."""
+        run moved to another machine without it): D_incre(i) is T(i-1)'s tracking of the
+        increment references, read from ``tracking/T{i-1}.pt`` or, where that is gone too,
+        tracked again from ``models/T{i-1}.pt`` (seeded: the same data on one machine,
+        equal to rounding on another). Refused when the rows rebuilt differ in number from
+        the records'."""
         increments = None
         for j in range(1, len(self.records)):
             increments = self._append_increment(j, increments)
@@ -360,21 +337,9 @@ class IncrementalLearner:
                     f"chain's increments/ folder, or delete the chain to retrain it")
         return increments
 
-    def _increments(self) -> TrajectoryDataset | None:
-        path = self.dir / "increments"
-        if (path / "metadata.json").is_file():
-            return TrajectoryDataset.load(path)
-        if path.exists():  # killed inside TrajectoryDataset.create: nothing was committed
-            shutil.rmtree(path)
-        return None
-
-    def _model_path(self, j: int) -> pathlib.Path:
-        return self.dir / "models" / f"T{j}.pt"
-
     def _commit(self) -> None:
-        write_json_atomic(self.dir / "state.json", {
-            "name": self.name, "config": asdict(self.cfg), "initial_steps": len(self.initial),
-            "records": [r.to_json() for r in self.records]})
+        self.store.commit(self.name, asdict(self.cfg), len(self.initial),
+                          [r.to_json() for r in self.records])
 
     def _log(self, record: IterationRecord) -> None:
         as_json = record.to_json()
