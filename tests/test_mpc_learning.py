@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 import torch
+from markdown_tables import flat_md
 from recipe_modules import recipe_module
 
 from tkoop import TkoopConfigError
@@ -285,7 +286,7 @@ def test_the_judge_needs_intervals_apart_a_lower_action_error_and_every_seed(tmp
 
     write(0, 110.0)
     write(1, 106.0)
-    text = judge_main([str(tmp_path)]).read_text()
+    text = flat_md(judge_main([str(tmp_path)]).read_text())
     assert "| 0 | cost | 0.0 | 163.0 [162.0, 164.0] | 160.0 [158.0, 162.0] | +3.0 | " \
         "20.0 / 30.0 | no |" in text
     assert "| 0 | cost | 2.0 | 110.0 [108.0, 112.0] | 100.0 [97.0, 103.0] | +10.0 |  | " \
@@ -297,9 +298,9 @@ def test_the_judge_needs_intervals_apart_a_lower_action_error_and_every_seed(tmp
         "provisional (2 of 3 seeds) |" in text
     assert "| model | 2.0 | 2 | +20.0 +- 0.0 | +20.0, +20.0 | +5.0 | 0 of 2 | not met |" in text
     assert "| cost | 2.0 | 2 | +8.0 +- 2.8 | +10.0, +6.0 | -10.0 | 2 of 2 | **met** |" \
-        in judge_main([str(tmp_path), "--min-seeds", "2"]).read_text()
+        in flat_md(judge_main([str(tmp_path), "--min-seeds", "2"]).read_text())
     write(2, 104.0)  # 104 - 2 = 102 < 103: overlaps in the third seed
-    text = judge_main([str(tmp_path)]).read_text()
+    text = flat_md(judge_main([str(tmp_path)]).read_text())
     assert "| cost | 2.0 | 3 | +6.7 +- 3.1 | +10.0, +6.0, +4.0 | -10.0 | 2 of 3 | not met |" \
         in text
     assert (tmp_path / "mpc_learning.csv").read_text().count("\n") == 13  # header + 3 x 4

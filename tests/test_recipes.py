@@ -10,6 +10,7 @@ import sys
 
 import pytest
 import torch
+from markdown_tables import flat_md
 from recipe_modules import recipe_module
 
 from tkoop.data import TrajectoryDataset
@@ -69,7 +70,7 @@ def test_koopman_recipe_trains_every_method(pipeline: pathlib.Path) -> None:
         assert model.predict_states(x0, u).shape == (2, 3, 35)
     for name in ("kstep.md", "kstep.csv", "kstep.png", "metrics.json"):
         assert (out / name).is_file()
-    assert "| DKRL |" in (out / "kstep.md").read_text()
+    assert "| DKRL |" in flat_md((out / "kstep.md").read_text())
 
 
 def test_tracking_recipe_writes_the_table(pipeline: pathlib.Path) -> None:
@@ -128,8 +129,8 @@ def test_theorem_recipe_sweeps_m_and_n(pipeline: pathlib.Path) -> None:
     assert sorted(p.name for p in (out / "models").iterdir()) == [
         "m300_n40.pt", "m300_n48.pt", "m60_n48.pt"]
     assert load_checkpoint(out / "models" / "m60_n48.pt")["summary"]["trajectories"] == 2
-    assert (out / "theorem.png").is_file() and "| m | 60 | 48 |" in (
-        out / "theorem.md").read_text()
+    assert (out / "theorem.png").is_file() and "| m | 60 | 48 |" in flat_md(
+        (out / "theorem.md").read_text())
     # a later sitting without the models goes on from points.json: nothing is retrained
     csv_before = (out / "theorem.csv").read_text()
     shutil.rmtree(out / "models")

@@ -14,6 +14,7 @@ import subprocess
 import sys
 
 import pytest
+from markdown_tables import flat_md
 
 from tkoop.data import file_sha256
 from tkoop.errors import TkoopConfigError
@@ -117,7 +118,7 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
         "eval_T_sur"][0]
     # the open-loop replay of the reference actions survives far longer than 1-epoch models
     assert rows["replay"]["tracking"]["0.0"]["T_sur"] > 30
-    table = (tmp_path / "table.md").read_text()
+    table = flat_md((tmp_path / "table.md").read_text())
     assert "Ours w/o Data.I." in table and "held-out, push 1.0" in table
     assert "increment refs, plain" in table and "Ours, T(0) only" in table
     assert "iterations.md" in OUTPUTS
@@ -358,7 +359,7 @@ def test_diagnosis_retrains_an_iteration_on_its_own_data(tmp_path, data_dir) -> 
             for name in ("t1", "t1_same", "t1_seed")}
     assert rows["t1_same"]["tracking"] == rows["t1"]["tracking"]
     assert rows["t1_same"]["E_pre"] == rows["t1"]["E_pre"]
-    table = (tmp_path / "diagnosis" / "diagnosis.md").read_text()
+    table = flat_md((tmp_path / "diagnosis" / "diagnosis.md").read_text())
     assert "incremental T(1) retrained: train.seed=1001" in table
     # least-squares (A, B) on T(0)'s lift: the best one-step linear map there, so a lower
     # E_pre(1) than the 1-epoch T(0)'s
@@ -507,7 +508,7 @@ def test_a_later_call_adds_rows_without_the_earlier_models(tmp_path, data_dir) -
     assert b["rows"]["dkuc"] == a["rows"]["dkuc"] and b["chains"]["dkuc"] == a["chains"]["dkuc"]
     assert [c["rows"] for c in b["calls"]] == [["dkuc"], ["dkac"]]
     assert b["settings"] == a["settings"] and b["settings"]["model"]["hidden"] == 32
-    table = (out / "table.md").read_text()
+    table = flat_md((out / "table.md").read_text())
     assert "| DKUC | held-out, plain |" in table and "| DKAC | held-out, plain |" in table
     with open(out / "iterations.csv") as handle:
         assert [line.split(",")[0] for line in handle.read().splitlines()[1:]] == ["dkac",

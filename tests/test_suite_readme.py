@@ -8,6 +8,7 @@ import pathlib
 import statistics
 
 import pytest
+from markdown_tables import flat_md
 
 from tkoop.experiment.suite_readme import suite_readme, write_suite_readme
 
@@ -47,7 +48,7 @@ def test_one_seed_shows_the_intervals_and_the_paper(tmp_path) -> None:
     notebook = tmp_path / "lab" / "results" / "flat-go2" / "cpu" / "NOTEBOOK.md"
     notebook.parent.mkdir(parents=True)
     notebook.write_text("history")
-    text = suite_readme(folder)
+    text = flat_md(suite_readme(folder))
     assert text.startswith("# flat-go2, cpu scale: seed 0\n")
     assert "`python recipes/reproduce/summarize.py results/flat-go2/cpu`" in text
     assert "python recipes/reproduce/reproduce.py --config-name flat-go2 seed=0" in text
@@ -60,8 +61,8 @@ def test_one_seed_shows_the_intervals_and_the_paper(tmp_path) -> None:
     assert "[why.md](why.md)" in text
     assert "(../../../lab/results/flat-go2/cpu/NOTEBOOK.md)" in text
     path = write_suite_readme(folder)
-    assert path == folder / "README.md" and path.read_text() == text
-    assert suite_readme(folder) == text  # its own README is not listed among the files
+    assert path == folder / "README.md" and flat_md(path.read_text()) == text
+    assert flat_md(suite_readme(folder)) == text  # its own README is not listed among the files
 
 
 def test_two_seeds_show_mean_and_sd(tmp_path) -> None:
@@ -71,7 +72,7 @@ def test_two_seeds_show_mean_and_sd(tmp_path) -> None:
     _write(folder, 1, {"incremental": ("Ours", _plain(190.0, [185.0, 195.0], 180.0, 0.2,
                                                       0.03, 0.03)),
                        "dkuc": ("DKUC", _plain(120.0, [110.0, 130.0], 100.0, 0.5, 0.1, 0.2))})
-    text = suite_readme(folder)
+    text = flat_md(suite_readme(folder))
     assert text.startswith("# flat-go2, cpu scale: seeds 0, 1\n")
     # sd of (180, 190) = sqrt(2 * 5^2 / 1) = 7.07; falls 10 % and 20 %: 15 %
     assert _cells(text, "Ours") == ["Ours", "185.0 ± 7.1", "175.0 ± 7.1", "15%", "0.0250",
@@ -93,7 +94,7 @@ def test_committed_flat_go2_readme_is_short_and_shows_ours() -> None:
     runs = [json.loads(p.read_text()) for p in sorted(folder.glob("seed*/metrics.json"))]
     if not runs:
         pytest.skip("no committed Flat-Go2 CPU metrics")
-    text = suite_readme(folder)
+    text = flat_md(suite_readme(folder))
     ours = [r["rows"]["incremental"]["tracking"]["0.0"] for r in runs]
     t = [m["T_sur"] for m in ours]
     cell = (f"{statistics.mean(t):.1f} ± {statistics.stdev(t):.1f}" if len(t) > 1 else

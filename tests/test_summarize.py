@@ -7,6 +7,7 @@ import json
 import pathlib
 
 import pytest
+from markdown_tables import flat_md
 
 from tkoop.experiment.compare import main as compare_main
 from tkoop.experiment.summary import PAPER, summarize, summarize_suites
@@ -36,7 +37,7 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
     _write(tmp_path, "flat-go2", 0, {"incremental": 190.0, "dkuc": 150.0})
     _write(tmp_path, "flat-go2", 1, {"incremental": 194.0, "dkuc": 140.0})
     _write(tmp_path, "flat-a1", 0, {"incremental": 180.0})
-    text = summarize_suites(tmp_path)
+    text = flat_md(summarize_suites(tmp_path))
     ours = next(line for line in text.splitlines() if line.startswith("| Ours"))
     cells = [c.strip() for c in ours.strip("|").split("|")]
     # suites in name order: flat-a1 (one seed: its interval), flat-go2 (two: mean ± sd)
@@ -54,7 +55,7 @@ def test_table_1_over_suites_and_the_summary_over_seeds(tmp_path) -> None:
     assert ("180.0 against 191.4: not met, 1.4 steps short of 181.4 by the paper's T_sur; "
             "178.0 counting falls: not met, 3.4 steps short of 181.4; target **not met**") in text
     (tmp_path / "flat-a1" / "cpu" / "why.md").write_text("Flat-A1 is short because X.\n")
-    text = summarize_suites(tmp_path)
+    text = flat_md(summarize_suites(tmp_path))
     assert text.index("short of 181.4") < text.index("Flat-A1 is short because X.") < text.index(
         "### flat-go2")
     per_seed = summarize(tmp_path / "flat-go2" / "cpu")
@@ -73,7 +74,7 @@ def test_targets_name_ours_distance_and_each_reversed_pair(tmp_path) -> None:
              {"incremental": 180.0, "dkuc": 150.0, "dkrl": 152.0, "dkac": 40.0, "nndm": 45.0}]
     for seed, t_sur in enumerate(seeds):
         _write(tmp_path, "flat-a1", seed, t_sur)
-    text = summarize(tmp_path / "flat-a1" / "cpu")
+    text = flat_md(summarize(tmp_path / "flat-a1" / "cpu"))
     assert "181.0 against 191.4: not met, 0.4 steps short of 181.4 by the paper's T_sur" in text
     assert "Table 7): Ours 191.4 > DKUC 177.0 > DKRL 161.6 > DKAC 10.9 > NNDM 3.8" in text
     assert "here: Ours 181.0 > DKRL 153.5 > DKUC 150.0 > DKAC 50.0 > NNDM 47.5" in text
@@ -96,7 +97,7 @@ def test_a_target_met_by_the_joint_metric_with_the_robots_down_is_not_met(tmp_pa
     folder = tmp_path / "flat-h1" / "cpu" / "seed0"
     folder.mkdir(parents=True)
     (folder / "metrics.json").write_text(json.dumps(m))
-    text = summarize(tmp_path / "flat-h1" / "cpu")
+    text = flat_md(summarize(tmp_path / "flat-h1" / "cpu"))
     assert ("199.3 against 193.3: met by the paper's T_sur; 70.5 counting falls: not met, "
             "112.8 steps short of 183.3; target **not met** (both must meet it)") in text
     assert ("Ours' robots that fell: 100% [99%, 100%]; root errors E_RPE 0.5507 (paper "
@@ -136,7 +137,7 @@ def test_compare_two_runs_row_by_row(tmp_path) -> None:
             (tmp_path / "b" / f"seed{seed}").mkdir(parents=True)
             (tmp_path / "b" / f"seed{seed}" / "metrics.json").write_text(
                 json.dumps(_run_metrics(seed, {"0.0": after, "2.0": after - 50}, 0.175)))
-    text = compare_main([str(tmp_path / "a"), str(tmp_path / "b")]).read_text()
+    text = flat_md(compare_main([str(tmp_path / "a"), str(tmp_path / "b")]).read_text())
     assert "Seeds in both: [0, 1]" in text
     assert "| 0 | incremental | 0.0 | 186.0 [184.0, 188.0] | 195.5 [193.5, 197.5] | +9.5 |" \
         in text
@@ -156,7 +157,7 @@ def test_a_row_of_one_seed_only_is_summarised(tmp_path) -> None:
     its cell blank for seed 0 and its mean over the one seed that has it."""
     _write(tmp_path, "flat-go2", 0, {"incremental": 190.0})
     _write(tmp_path, "flat-go2", 1, {"incremental": 194.0, "dkrl": 170.0})
-    text = summarize(tmp_path / "flat-go2" / "cpu")
+    text = flat_md(summarize(tmp_path / "flat-go2" / "cpu"))
     line = next(row for row in text.splitlines() if row.startswith("| dkrl"))
     cells = [c.strip() for c in line.strip("|").split("|")]
     assert cells[2:5] == ["", "170.0 [168.0, 171.0]", "170.0"]
@@ -172,7 +173,7 @@ def test_table_2_marks_the_seeds_a_chain_lacks(tmp_path) -> None:
         metrics = json.loads(path.read_text())
         metrics["chains"] = {c: {"eval_T_sur": v} for c, v in chains.items()}
         path.write_text(json.dumps(metrics))
-    text = summarize(tmp_path / "flat-go2" / "cpu")
+    text = flat_md(summarize(tmp_path / "flat-go2" / "cpu"))
     table = text[text.index("## Table 2"):]
     assert "seeds 0 / 1" in table
     assert "| incremental | 190.0 / 189.0 | 195.0 / 196.0 | 197.0 / 198.0 |" in table
@@ -193,7 +194,7 @@ def test_the_falls_table_follows_table_1(tmp_path) -> None:
         folder.mkdir(parents=True)
         (folder / "metrics.json").write_text(json.dumps(m))
     _write(tmp_path, "flat-a1", 0, {"incremental": 180.0}, falls=False)  # older metrics
-    text = summarize_suites(tmp_path)
+    text = flat_md(summarize_suites(tmp_path))
     table = text[text.index("## Falls beside T_sur"):text.index("## Targets per suite")]
     assert "| row | flat-g1 fell / T_sur_or_fall |" in table and "flat-a1" not in table
     assert "| Ours | 38% / 62.0 ± 2.8 |" in table  # (50 + 25) / 2 %, sd of 60, 64

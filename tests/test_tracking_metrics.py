@@ -6,6 +6,7 @@ import math
 
 import pytest
 import torch
+from markdown_tables import flat_md
 
 from tkoop.metrics import (
     TrackingTrajectories,
@@ -159,7 +160,7 @@ def test_the_tracking_table_puts_the_falls_beside_t_sur(tmp_path) -> None:
              "T_sur_or_fall_ci": [60.53, 62.98]}
     write_tracking_table({"new": {"plain": {**base, **falls}}, "old": {"plain": base}},
                          tmp_path / "table", "title")
-    lines = (tmp_path / "table.md").read_text().splitlines()
+    lines = flat_md((tmp_path / "table.md").read_text()).splitlines()
     assert lines[6].endswith("| 50% | 61.7 [60.5, 63.0] |")
     assert lines[7].endswith("|  |  |")
     rows = list(csv.DictReader((tmp_path / "table.csv").open()))

@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import csv
 import pathlib
 
 import matplotlib
@@ -17,19 +16,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import torch
 
-from tkoop.atomic import atomic_open, savefig_atomic, write_text_atomic
+from tkoop.atomic import savefig_atomic
 from tkoop.metrics import METRICS
-
-
-def _write(out_stem: pathlib.Path, title: str, header: list[str], rows: list[list],
-           fmt) -> None:
-    with atomic_open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        writer.writerows(rows)
-    lines = [f"| {' | '.join(header)} |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(fmt(i, v) for i, v in enumerate(r)) + " |" for r in rows]
-    write_text_atomic(out_stem.with_suffix(".md"), f"{title}\n\n" + "\n".join(lines) + "\n")
+from tkoop.tables import frame, write_table
 
 
 def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.Path,
@@ -73,22 +62,16 @@ def write_tracking_table(results: dict[str, dict[str, dict]], out_stem: pathlib.
             cells += fall_cells(m)
             csv_rows.append(line)
             md_rows.append(cells)
-    with atomic_open(out_stem.with_suffix(".csv"), "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(header)
-        writer.writerows(csv_rows)
     md_header = ["row", "protocol", *METRICS, "T_sur", "full-length share",
                  "E_JrPE (survived steps)", "fell", "T_sur_or_fall"]
-    lines = [f"| {' | '.join(md_header)} |", "|" + "---|" * len(md_header)]
-    lines += ["| " + " | ".join(c) + " |" for c in md_rows]
     note = ("Errors: the paper's 1/(T J) average over all T steps (robots keep being simulated "
             "after failing); [low, high]: 95 % bootstrap interval over references. Beside "
             "the paper's T_sur (the joint criterion eps_fail alone): the share of robots that "
             "fell (base below the spec's fall height or tilted past 60 degrees; 95 % Wilson "
             "interval) and survival "
             "counting those falls too (T_sur_or_fall, not the paper's).")
-    write_text_atomic(out_stem.with_suffix(".md"),
-                      f"{title}\n\n{note}\n\n" + "\n".join(lines) + "\n")
+    write_table(frame(md_header, md_rows), out_stem, title, note,
+                csv_table=frame(header, csv_rows))
 
 
 def fall_cells(m: dict) -> list[str]:
@@ -108,9 +91,10 @@ def write_kstep_table(epre: dict[str, dict], ks: list[int], out_stem: pathlib.Pa
                       labels: dict[str, str] | None = None) -> None:
     """``epre[row][str(k)] = E_pre(k)``; writes ``<out_stem>.md`` and ``.csv``."""
     labels = labels or {}
-    rows = [[labels.get(r, r)] + [e[str(k)] for k in ks] for r, e in epre.items()]
-    _write(out_stem, title, ["method"] + [f"E_pre({k})" for k in ks], rows,
-           lambda i, v: str(v) if i == 0 else f"{v:.4f}")
+    header = ["method"] + [f"E_pre({k})" for k in ks]
+    values = [[labels.get(r, r)] + [e[str(k)] for k in ks] for r, e in epre.items()]
+    cells = [[line[0], *[f"{v:.4f}" for v in line[1:]]] for line in values]
+    write_table(frame(header, cells), out_stem, title, csv_table=frame(header, values))
 
 
 def plot_kstep(epre: dict[str, dict], ks: list[int], path: pathlib.Path, title: str,

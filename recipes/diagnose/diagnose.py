@@ -210,10 +210,8 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
 
 
 def write_table(results: dict, out: pathlib.Path, title: str) -> None:
-    import csv
-
-    from tkoop.atomic import atomic_open, write_text_atomic
     from tkoop.reporting import fall_cells
+    from tkoop.tables import frame, write_table
 
     sets = sorted({s for r in results.values() for s in r["tracking"]},
                   key=lambda s: (not s.startswith("increment"), s))
@@ -242,11 +240,7 @@ def write_table(results: dict, out: pathlib.Path, title: str) -> None:
                  f"{epre['1']:.4f}" if epre else "",
                  f"{epre[str(max(int(k) for k in epre))]:.4f}" if epre else ""]
         rows.append(line)
-    with atomic_open(out / "diagnosis.csv", "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *rows])
-    md = [title, "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    md += ["| " + " | ".join(r) + " |" for r in rows]
-    write_text_atomic(out / "diagnosis.md", "\n".join(md) + "\n")
+    write_table(frame(header, rows), out / "diagnosis", title)
 
 
 @hydra.main(config_path="config", config_name="flat-go2", version_base="1.3")

@@ -25,6 +25,7 @@ import pathlib
 import statistics
 
 from tkoop.experiment.compare import row_values, write_report
+from tkoop.tables import frame, to_markdown
 
 OURS = "incremental"
 
@@ -78,23 +79,20 @@ def report(records: list[dict], seeds: list[int], min_seeds: int = 3) -> str:
     lines = ["# Learning through the MPC against Ours, seed by seed", "",
              (f"Seeds: {seeds}. T_sur [95 % interval over the held-out references]; a row "
               "gains when its interval lies above Ours' with plain E_JrAE below Ours' "
-              "(recipes/mpc_learning/judge.py)."), "",
-             "| seed | row | protocol | T_sur | Ours | change | E_JrAE (row / Ours) | gains |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in records:
-        action = (f"{r['E_JrAE_plain']:.1f} / {r['ours_E_JrAE_plain']:.1f}"
-                  if r["protocol"] == "0.0" else "")
-        lines.append(
-            f"| {r['seed']} | {r['label']} | {r['protocol']} | {r['T_sur']:.1f}"
-            f"{ci(r['T_sur_ci_low'], r['T_sur_ci_high'])} | {r['ours_T_sur']:.1f}"
-            f"{ci(r['ours_T_sur_ci_low'], r['ours_T_sur_ci_high'])} | {r['change']:+.1f} | "
-            f"{action} | {'**yes**' if r['gains'] else 'no'} |")
-    lines += ["", "Over the seeds (change in T_sur, row minus Ours; E_JrAE change plain):", "",
-              "| row | protocol | seeds | T_sur change mean +- sd | per seed | E_JrAE change "
-              "mean | gains in | target |", "|---|---|---|---|---|---|---|---|"]
+              "(recipes/mpc_learning/judge.py)."), ""]
+    per_seed = [[r["seed"], r["label"], r["protocol"],
+                 f"{r['T_sur']:.1f}{ci(r['T_sur_ci_low'], r['T_sur_ci_high'])}",
+                 f"{r['ours_T_sur']:.1f}{ci(r['ours_T_sur_ci_low'], r['ours_T_sur_ci_high'])}",
+                 f"{r['change']:+.1f}",
+                 f"{r['E_JrAE_plain']:.1f} / {r['ours_E_JrAE_plain']:.1f}"
+                 if r["protocol"] == "0.0" else "", "**yes**" if r["gains"] else "no"]
+                for r in records]
+    lines.append(to_markdown(frame(["seed", "row", "protocol", "T_sur", "Ours", "change",
+                                    "E_JrAE (row / Ours)", "gains"], per_seed)))
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in records:
         groups.setdefault((r["row"], r["protocol"]), []).append(r)
+    over_seeds = []
     for (_, push), group in groups.items():
         changes = [r["change"] for r in group]
         sd = f" +- {statistics.stdev(changes):.1f}" if len(changes) > 1 else ""
@@ -105,10 +103,14 @@ def report(records: list[dict], seeds: list[int], min_seeds: int = 3) -> str:
         else:
             verdict = ("**met**" if len(seeds) >= min_seeds
                        else f"provisional ({len(seeds)} of {min_seeds} seeds)")
-        lines.append(f"| {group[0]['label']} | {push} | {len(group)} | "
-                     f"{statistics.mean(changes):+.1f}{sd} | "
-                     + ", ".join(f"{c:+.1f}" for c in changes)
-                     + f" | {action:+.1f} | {gains} of {len(group)} | {verdict} |")
+        over_seeds.append([group[0]["label"], push, len(group),
+                           f"{statistics.mean(changes):+.1f}{sd}",
+                           ", ".join(f"{c:+.1f}" for c in changes), f"{action:+.1f}",
+                           f"{gains} of {len(group)}", verdict])
+    lines += ["", "Over the seeds (change in T_sur, row minus Ours; E_JrAE change plain):", "",
+              to_markdown(frame(["row", "protocol", "seeds", "T_sur change mean +- sd",
+                                 "per seed", "E_JrAE change mean", "gains in", "target"],
+                                over_seeds))]
     return "\n".join(lines) + "\n"
 
 

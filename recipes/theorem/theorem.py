@@ -179,26 +179,19 @@ def main(cfg: DictConfig) -> None:
 
 
 def write_outputs(rows: list[dict], ks: list[int], out: pathlib.Path, title: str) -> None:
-    import csv
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from tkoop.atomic import atomic_open, savefig_atomic, write_text_atomic
+    from tkoop.atomic import savefig_atomic
+    from tkoop.tables import frame, write_table
 
     keys = ["sweep", "m", "n", *[f"E_pre({k})" for k in ks]]
-    with atomic_open(out / "theorem.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, keys)
-        writer.writeheader()
-        writer.writerows(rows)
-    md = [f"# Theorem check (Appendix C.2, Figure 7), {title}", "",
-          "| sweep | m (transitions) | n | " + " | ".join(keys[3:]) + " |",
-          "|---|---|---|" + "---|" * len(ks)]
-    md += [f"| {r['sweep']} | {r['m']} | {r['n']} | " +
-           " | ".join(f"{r[k]:.4f}" for k in keys[3:]) + " |" for r in rows]
-    write_text_atomic(out / "theorem.md", "\n".join(md) + "\n")
+    cells = [[r["sweep"], r["m"], r["n"], *[f"{r[k]:.4f}" for k in keys[3:]]] for r in rows]
+    write_table(frame(["sweep", "m (transitions)", "n", *keys[3:]], cells), out / "theorem",
+                f"# Theorem check (Appendix C.2, Figure 7), {title}",
+                csv_table=frame(keys, [[r[k] for k in keys] for r in rows]))
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for ax, sweep, label in ((axes[0], "m", "samples m (transitions)"),
                              (axes[1], "n", "latent dimension n")):

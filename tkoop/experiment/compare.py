@@ -15,10 +15,14 @@ spread over seeds is the larger noise (``docs/diagnosis/flat-go2.md``).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import pathlib
 import statistics
+
+import pandas as pd
+
+from tkoop.atomic import write_text_atomic
+from tkoop.tables import frame, to_markdown, write_csv
 
 FIELDS = ("T_sur", "E_JrPE", "E_JrAE", "E_pre(1)", "E_pre(15)")
 
@@ -70,22 +74,21 @@ def compare(first: pathlib.Path, second: pathlib.Path) -> tuple[str, list[dict]]
                 changes.setdefault((name, push), []).append(record["second"] - record["first"])
     lines = [f"# {second} against {first}", "",
              (f"Seeds in both: {seeds}. T_sur [95 % interval over references], first -> "
-              "second; plain protocol for the other figures."), "",
-             ("| seed | row | protocol | T_sur first | T_sur second | change | E_JrPE | E_JrAE "
-              "| E_pre(1) | E_pre(15) |"), "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in records:
-        ci = lambda c: f" [{c[0]:.1f}, {c[1]:.1f}]" if c else ""
-        extra = ["", "", "", ""]
-        if r["protocol"] == "0.0":
-            extra = [_pair(r, k) for k in FIELDS[1:]]
-        lines.append(f"| {r['seed']} | {r['row']} | {r['protocol']} | {r['first']:.1f}"
-                     f"{ci(r['first_ci'])} | {r['second']:.1f}{ci(r['second_ci'])} | "
-                     f"{r['second'] - r['first']:+.1f} | " + " | ".join(extra) + " |")
+              "second; plain protocol for the other figures."), ""]
+    ci = lambda c: f" [{c[0]:.1f}, {c[1]:.1f}]" if c else ""
+    per_seed = [[r["seed"], r["row"], r["protocol"], f"{r['first']:.1f}{ci(r['first_ci'])}",
+                 f"{r['second']:.1f}{ci(r['second_ci'])}", f"{r['second'] - r['first']:+.1f}",
+                 *([_pair(r, k) for k in FIELDS[1:]] if r["protocol"] == "0.0"
+                   else ["", "", "", ""])] for r in records]
+    lines.append(to_markdown(frame(["seed", "row", "protocol", "T_sur first", "T_sur second",
+                                    "change", "E_JrPE", "E_JrAE", "E_pre(1)", "E_pre(15)"],
+                                   per_seed)))
+    mean_changes = [[name, push, len(deltas), f"{statistics.mean(deltas):+.1f}",
+                     ", ".join(f"{d:+.1f}" for d in deltas)]
+                    for (name, push), deltas in changes.items()]
     lines += ["", "Mean change over the seeds (second minus first):", "",
-              "| row | protocol | seeds | mean change | per seed |", "|---|---|---|---|---|"]
-    for (name, push), deltas in changes.items():
-        lines.append(f"| {name} | {push} | {len(deltas)} | {statistics.mean(deltas):+.1f} | "
-                     + ", ".join(f"{d:+.1f}" for d in deltas) + " |")
+              to_markdown(frame(["row", "protocol", "seeds", "mean change", "per seed"],
+                                mean_changes))]
     return "\n".join(lines) + "\n", records
 
 
@@ -115,11 +118,9 @@ def write_report(stem: pathlib.Path, text: str, records: list[dict],
     """``<stem>.md`` (the markdown, also printed) and ``<stem>.csv`` (the records, ``keys``
     as columns); returns the markdown's path."""
     stem.parent.mkdir(parents=True, exist_ok=True)
-    stem.with_suffix(".md").write_text(text)
-    with open(stem.with_suffix(".csv"), "w", newline="") as f:
-        writer = csv.DictWriter(f, keys)
-        writer.writeheader()
-        writer.writerows(records)
+    write_text_atomic(stem.with_suffix(".md"), text)
+    write_csv(pd.DataFrame([{k: r.get(k, "") for k in keys} for r in records], columns=keys),
+              stem.with_suffix(".csv"))
     print(text)
     return stem.with_suffix(".md")
 

@@ -4,7 +4,6 @@ files (``table``, ``kstep``, ``tracking.png``, ``iterations``, ``metrics.json``)
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import pathlib
@@ -13,7 +12,7 @@ import time
 import torch
 from omegaconf import DictConfig
 
-from tkoop.atomic import atomic_open, write_json_atomic, write_text_atomic
+from tkoop.atomic import write_json_atomic
 from tkoop.errors import TkoopConfigError
 from tkoop.experiment.rows import CHAINS, LABELS, ROWS
 from tkoop.experiment.settings import UNKNOWN_CODE, conflicts, file_lock, result_settings
@@ -24,6 +23,7 @@ from tkoop.reporting import (
     write_tracking_table,
 )
 from tkoop.suite import HeldOutEvaluation
+from tkoop.tables import frame, write_table
 
 
 def run_meta(cfg: DictConfig, suite) -> dict:
@@ -231,9 +231,5 @@ def write_iterations(out: pathlib.Path, ks: list[int], chains: dict, title: str)
     iteration counts), from the chains' result files."""
     header = [*ITERATION_HEADER, *[f"E_pre({k})" for k in ks], "seconds"]
     lines = [line for c in chains.values() for line in c["iterations"]]
-    with atomic_open(out / "iterations.csv", "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *lines])
-    md = [f"Every iteration of every chain, {title} (eval: held-out references, plain)", "",
-          "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    md += ["| " + " | ".join(str(v) for v in line) + " |" for line in lines]
-    write_text_atomic(out / "iterations.md", "\n".join(md) + "\n")
+    write_table(frame(header, lines), out / "iterations",
+                f"Every iteration of every chain, {title} (eval: held-out references, plain)")

@@ -18,6 +18,7 @@ import statistics
 from tkoop.atomic import write_text_atomic
 from tkoop.experiment.summary import PAPER, TABLES, mean_sd
 from tkoop.reporting import fall_cells
+from tkoop.tables import frame, to_markdown
 
 PLAIN = "0.0"  # the plain protocol's key in ``rows[row]["tracking"]``
 SEED_FILES = ("metrics.json", "table.md", "iterations.md", "kstep.png", "tracking.png",
@@ -104,7 +105,7 @@ def suite_readme(folder: pathlib.Path) -> str:
             "Mean ± sd over seeds (fall share and errors: mean).")
            + f" Paper: Table {TABLES.get(suite, '?')}, plain protocol.", ""]
     header = ["row", "T_sur", "T_sur_or_fall", "fell", "E_JrPE", "E_ROE", "paper T_sur"]
-    md += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines = []
     rows = list(dict.fromkeys(r for s in seeds for r in runs[s]["rows"]))
     labels = {r: m["label"] for s in seeds for r, m in runs[s]["rows"].items()}
     for row in rows:
@@ -116,8 +117,8 @@ def suite_readme(folder: pathlib.Path) -> str:
                                f"{', '.join(map(str, present))})")
         cells = row_cells([runs[s]["rows"][row]["tracking"][PLAIN] for s in present])
         ref = f"{paper[row][2]:.1f}" if row in paper else ""
-        md.append("| " + " | ".join([label, *cells, ref]) + " |")
-    md += ["", "## Files", ""]
+        lines.append([label, *cells, ref])
+    md += [to_markdown(frame(header, lines)), "", "## Files", ""]
     summaries = [name for name in SUMMARY_FILES if (folder / name).is_file()]
     if summaries:
         md.append("- " + ", ".join(f"[{n}]({n})" for n in summaries)

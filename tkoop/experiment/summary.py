@@ -11,13 +11,14 @@ iteration counts (held-out T_sur of every chain at every iteration).
 
 from __future__ import annotations
 
-import csv
 import json
 import pathlib
 import statistics
 
+from tkoop.atomic import write_text_atomic
 from tkoop.experiment.rows import LABELS
 from tkoop.reporting import fall_cells
+from tkoop.tables import frame, to_markdown, write_csv
 
 # Tables 6-12 (Flat-ANYmal-D, Flat-A1, Flat-Go2, Rough-Go2, Flat-H1, Flat-G1, Rough-G1):
 # E_JrPE, E_JrAE, T_sur per method (in the paper's text each caption follows its table)
@@ -169,10 +170,8 @@ def summarize(folder: pathlib.Path) -> str:
                           mean_sd([m["E_JrAE"] for m in present]),
                           *((f"{ref[2]:.1f}", f"{ref[0]:.4f}", f"{ref[1]:.1f}") if ref
                             else ("", "", ""))])
-    md += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    md += ["| " + " | ".join(line) + " |" for line in lines]
-    with open(folder / "summary.csv", "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *lines])
+    md.append(to_markdown(frame(header, lines)))
+    write_csv(frame(header, lines), folder / "summary.csv")
     md += targets(suite, runs)
     md += ["", "## Table 2 at equal iteration counts (held-out references, plain protocol)", "",
            f"T_sur of each chain's T(j), seeds {' / '.join(map(str, seeds))} (- where a seed "
@@ -182,17 +181,17 @@ def summarize(folder: pathlib.Path) -> str:
               if any(c in runs[s].get("chains", {}) for s in seeds)]
     depth = max((len(runs[s]["chains"][c]["eval_T_sur"]) for c in chains for s in seeds
                  if c in runs[s].get("chains", {})), default=0)
-    md += ["| chain | " + " | ".join(f"T({j})" for j in range(depth)) + " |",
-           "|---|" + "---|" * depth]
+    by_iteration = []
     for chain in chains:
         cells = []
         for j in range(depth):
             values = [runs[s].get("chains", {}).get(chain, {}).get("eval_T_sur", [])
                       for s in seeds]
             cells.append(" / ".join(f"{v[j]:.1f}" if j < len(v) else "-" for v in values))
-        md.append(f"| {chain} | " + " | ".join(cells) + " |")
+        by_iteration.append([chain, *cells])
+    md.append(to_markdown(frame(["chain", *[f"T({j})" for j in range(depth)]], by_iteration)))
     text = "\n".join(md) + "\n"
-    (folder / "summary.md").write_text(text)
+    write_text_atomic(folder / "summary.md", text)
     return text
 
 
@@ -243,8 +242,7 @@ def falls_table(suites: dict[str, list[dict]]) -> list[str]:
             "(`T_sur_or_fall`, with its bootstrap interval), plain protocol, held-out "
             "references; the last column averages it over the suites, beside the paper's "
             "T_sur of the same suites (the paper counts no falls).", "",
-            "| " + " | ".join(header) + " |", "|" + "---|" * len(header),
-            *["| " + " | ".join(line) + " |" for line in lines]]
+            to_markdown(frame(header, lines))]
 
 
 def _seed_runs(folder: pathlib.Path) -> list[dict]:
@@ -306,8 +304,7 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
           "value (Tables 6-12); the averages are over the suites listed here only (the paper's "
           "Table 1 averages seven). Seeds per suite: "
           + ", ".join(f"{s} {n}" for s, n in seeds.items()) + ".", "",
-          "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    md += ["| " + " | ".join(line) + " |" for line in lines]
+          to_markdown(frame(header, lines))]
     md += falls_table(suites)
     md += ["", "## Targets per suite", "",
            f"Checked by `summarize.py` from each suite's `{scale}/seed*/metrics.json`; where a "
@@ -320,8 +317,7 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
         if why.is_file():
             md += ["", why.read_text().strip()]
     text = "\n".join(md) + "\n"
-    (root / "summary.md").write_text(text)
-    with open(root / "summary.csv", "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *lines])
+    write_text_atomic(root / "summary.md", text)
+    write_csv(frame(header, lines), root / "summary.csv")
     return text
 
