@@ -267,8 +267,8 @@ def test_the_last_iteration_can_go_untracked(tmp_path, initial) -> None:
 @pytest.mark.parametrize("tracking_gone", [False, True])
 def test_a_chain_carried_without_its_increments_rebuilds_them_and_ends_alike(
         tmp_path, initial, tracking_gone) -> None:
-    """``lab/queue/carry_queue.sh`` leaves ``increments/`` (D_incre, hundreds of MB) and the
-    chain's ``tracking/`` behind; the resumed chain rebuilds D_incre(1..j) from the saved
+    """A chain moved to another machine without ``increments/`` (D_incre, hundreds of MB)
+    and its ``tracking/``: the resumed chain rebuilds D_incre(1..j) from the saved
     tracking, or tracks T(j-1) again where that is gone too, and ends as an uninterrupted
     run does."""
     import shutil

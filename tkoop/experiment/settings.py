@@ -27,8 +27,7 @@ FREE_SHARD_KEYS = ("workers", "backend", "ray_init_config")
 def code_version(root: pathlib.Path = pathlib.Path(__file__).resolve().parents[2]) -> dict:
     """The code a call runs: ``{"commit": HEAD or None (not a git checkout), "code_dirty":
     uncommitted changes under tkoop/, recipes/ or scripts/}``, recorded on each row it
-    writes so that a queue can rerun the rows older than a fix (``after=`` in
-    ``lab/queue/row_queue.sh``)."""
+    writes so that the rows older than a fix can be found and rerun."""
     def git(*args: str) -> str | None:
         try:
             out = subprocess.run(["git", "-C", str(root), *args], capture_output=True,

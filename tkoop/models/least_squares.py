@@ -12,7 +12,7 @@ For transitions (x_t, u_t, x_{t+1}) and the model's lift z = g(x_bar):
 solved by the normal equations in float64 (one output row at a time is the same problem, so
 each state dimension's one-step prediction is the best any (A, B) gives on this lift). The
 lift stays as trained. Not part of the paper's method, which trains (A, B) with the lift by
-Eq. 6; ``lab/scripts/epre_least_squares.py`` and the diagnosis recipe's ``refit`` rows use it.
+Eq. 6; the diagnosis recipe's ``refit`` rows use it.
 """
 
 from __future__ import annotations
