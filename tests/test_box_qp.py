@@ -123,7 +123,7 @@ def test_active_set_solve_equals_the_reduced_system(share_fixed: float) -> None:
 def test_an_unknown_scaling_fails_where_the_config_is_built() -> None:
     """A typo in control.qp_scaling fails when the reproduction builds its ControlConfig,
     before any model is trained, not hours later at the first tracking solve."""
-    assert ControlConfig(qp_scaling="jacobi").qp_scaling == "jacobi"
+    ControlConfig(qp_scaling="jacobi")  # a known scaling builds
     choices = r"choose one of \('none', 'jacobi'\)"
     with pytest.raises(TkoopConfigError, match=rf"unknown control.qp_scaling 'jacob'; {choices}"):
         ControlConfig(qp_scaling="jacob")

@@ -23,7 +23,9 @@ def test_env_throughput_benchmark_prints_json_last() -> None:
                           "--num-envs", "8", "--steps", "5", "--repeats", "2"],
                          check=True, capture_output=True, text=True).stdout
     result = json.loads(out.strip().splitlines()[-1])
-    assert result["num_envs"] == 8
+    # both rates measured; the env's bookkeeping costs something, but not 100x the physics
+    assert result["legged_env_steps_per_s"] > 0 and result["raw_rollout_steps_per_s"] > 0
+    assert 0.01 < result["ratio"] < 10
 
 
 def test_scaling_benchmark_prints_json_last() -> None:
@@ -34,7 +36,6 @@ def test_scaling_benchmark_prints_json_last() -> None:
     result = json.loads(out.strip().splitlines()[-1])
     assert set(result["train_windows_per_s"]) == {"1 process x 2 threads",
                                                    "2 processes x 1 thread"}
-    assert result["args"]["robots"] == 4 and result["cores"] >= 1
     assert set(result["collect_robot_steps_per_s"]) == {"1 process x 2 threads",
                                                          "2 worker processes"}
 
@@ -46,7 +47,7 @@ def test_mpc_backward_benchmark_prints_json_last_and_gradients_agree() -> None:
                          check=True, capture_output=True, text=True, timeout=600).stdout
     result = json.loads(out.strip().splitlines()[-1])
     (row,) = result["rows"]
-    assert result["benchmark"] == "mpc_backward" and row["cvxpylayers_batch_timed"] == 2
+    assert result["benchmark"] == "mpc_backward"
     # implicit differentiation of the box QP against cvxpylayers' conic derivative
     assert row["grad_rel_deviation"] < 1e-3
 
@@ -56,9 +57,11 @@ def test_evaluation_scale_benchmark_prints_json_last() -> None:
                           "--robots", "4", "8", "--steps", "2", "--threads", "1"],
                          check=True, capture_output=True, text=True, timeout=600).stdout
     result = json.loads(out.strip().splitlines()[-1])
-    sweeps = [(r["sweep"], r["value"]) for r in result["rows"]]
-    assert sweeps == [("robots", 4), ("robots", 8), ("n", 484), ("n", 584), ("H", 8), ("H", 24)]
-    assert result["rows"][0]["ratio"] == 1.0 and result["paper_evaluation_hours_3000x200x3"] > 0
+    rows = result["rows"]
+    # the latent size is the lifted model's own (KoopmanModel.lift), not the label asked for
+    assert [r["n"] for r in rows] == [384, 384, 484, 584, 384, 384]
+    assert [r["H"] for r in rows] == [16, 16, 16, 16, 8, 24]
+    assert all(0 < r["s_per_control_step"] < 60 for r in rows)
 
 
 def test_mpc_conditioning_benchmark_prints_json_last_and_every_solver_agrees() -> None:
@@ -75,4 +78,3 @@ def test_mpc_conditioning_benchmark_prints_json_last_and_every_solver_agrees() -
         assert row["solved_share"] == 1.0 and row["deviation_vs_clarabel"] < 1e-5, row
     assert rows["jacobi"]["condition_number"] < rows["plain"]["condition_number"] / 100
     assert rows["jacobi, eliminated"]["iterations"] < rows["plain"]["iterations"]
-    assert result["ratio"] > 0

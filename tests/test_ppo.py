@@ -240,7 +240,12 @@ def test_legs_only_policy_trains_and_reloads(tmp_path: pathlib.Path) -> None:
     assert any("gait_contact" in column for column in history[0])  # logged reward term
     # the config's symmetry: augmented minibatches and a finite, positive mirror loss
     assert all(0 < float(row["loss_mirror"]) < 1 for row in history)
-    assert all(float(row["command_share"]) >= 0.3 for row in history)  # its curriculum
+    # its curriculum: start 0.3, +0.1 by an iteration whose tracking term beats 0.8
+    share = 0.3
+    for row in history:
+        if float(row["reward/track_lin_vel_xy_exp"]) > 0.8:
+            share = min(1.0, share + 0.1)
+        assert float(row["command_share"]) == pytest.approx(share)
     q0 = torch.tensor(env.spec.default_pose)
     arms = [i for i, n in enumerate(env.spec.joints) if "shoulder" in n or "elbow" in n]
     torch.testing.assert_close(td["loc"][:, arms], q0[arms].expand(4, -1))
@@ -305,7 +310,7 @@ def test_a_warm_up_with_the_mirror_loss_keeps_every_history_column(
     history = _history(run_dir)
     assert [r["iteration"] for r in history] == ["1", "2", "3"]
     assert history[0]["loss_mirror"] == ""
-    assert all(float(r["loss_mirror"]) >= 0 for r in history[1:])
+    assert all(0 < float(r["loss_mirror"]) < 1 for r in history[1:])
     assert float(history[0]["lr"]) == 1e-3  # the warm-up does not adapt the rate
 
 

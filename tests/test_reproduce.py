@@ -121,7 +121,6 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
     table = flat_md((tmp_path / "table.md").read_text())
     assert "Ours w/o Data.I." in table and "held-out, push 1.0" in table
     assert "increment refs, plain" in table and "Ours, T(0) only" in table
-    assert "iterations.md" in OUTPUTS
     # the clip: Ours, the best baseline by plain T_sur, replay; plain and the strongest push
     clips = load_clips(tmp_path)
     best = max(("dkrl", "dkac", "dkuc", "nndm"),

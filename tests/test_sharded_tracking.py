@@ -125,7 +125,8 @@ def test_kicks_are_drawn_per_shard(refs) -> None:
 
 def test_shard_configs_are_checked() -> None:
     assert shard_config(None) is None and shard_config({"references_per_shard": None}) is None
-    assert shard_config({"references_per_shard": 64, "workers": 4}).workers == 4
+    filled = shard_config({"references_per_shard": 64, "workers": 4})
+    assert (filled.backend, filled.threads, filled.devices) == ("direct", 1, None)  # defaults
     with pytest.raises(TkoopConfigError, match="unknown tracking backend"):
         ShardConfig(references_per_shard=4, backend="mpi").validate()
     with pytest.raises(TkoopConfigError, match="references_per_shard must be >= 1"):

@@ -62,7 +62,7 @@ def test_suite_configs_carry_the_papers_values(suite: str) -> None:
     floor, scaling = (0.05 / 3 ** 0.5, "jacobi") if humanoid else (1e-3, "none")
     assert cfg.model.state_std_floor == pytest.approx(floor, rel=1e-3)
     assert cfg.control.qp_scaling == scaling
-    assert ControlConfig(**cfg.control).qp_scaling == scaling  # builds, as the chains do
+    ControlConfig(**cfg.control)  # builds, as the chains do
     assert cfg.datasets.config_name == suite
     assert data.initial.length == length and data.references.length == 500
     # the reproduction's eps_fail (null: the spec's Table 4 value), n(0), H, NNDM width

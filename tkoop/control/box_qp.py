@@ -343,18 +343,25 @@ def _kkt_violation(hessian: torch.Tensor, U: torch.Tensor, q: torch.Tensor,
 
 
 def _padded_block(matrix: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
-    """Per row, the indices of ``mask`` (first, padded to the batch's largest count k), their
-    validity (n, k) and the principal submatrix matrix[idx, idx] (n, k, k) with identity
-    blocks on the padding (so that the padded entries solve to 0)."""
+    """Per row, the indices of ``mask`` (first, padded to the batch's largest count k) and
+    the principal submatrix matrix[idx, idx] (n, k, k). Padding position p indexes row and
+    column d + p of ``matrix`` bordered by a k x k identity, so the padded block is the
+    identity and, with a zero right-hand side there (:func:`_pad`), the padded entries
+    solve to 0 (one gather, no masking pass over the blocks)."""
+    n, d = mask.shape
     counts = mask.sum(-1)
     k = int(counts.max())
     order = torch.argsort((~mask).to(torch.int8), dim=-1, stable=True)[:, :k]
-    valid = torch.arange(k, device=mask.device)[None] < counts[:, None]
-    idx = torch.where(valid, order, torch.zeros_like(order))
-    block = matrix[idx[:, :, None], idx[:, None, :]]
-    eye = torch.eye(k, dtype=matrix.dtype, device=matrix.device).expand_as(block)
-    block = torch.where(valid[:, :, None] & valid[:, None, :], block, eye)
-    return idx, valid, block
+    positions = torch.arange(k, device=mask.device)
+    idx = torch.where(positions[None] < counts[:, None], order, d + positions[None])
+    bordered = torch.nn.functional.pad(matrix, (0, k, 0, k))
+    bordered[d:, d:].diagonal().fill_(1.0)
+    return idx, bordered[idx[:, :, None], idx[:, None, :]]
+
+
+def _pad(x: torch.Tensor, k: int) -> torch.Tensor:
+    """(n, d) -> (n, d + k) with zero columns where :func:`_padded_block`'s padding points."""
+    return torch.nn.functional.pad(x, (0, k))
 
 
 def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed: torch.Tensor,
@@ -373,23 +380,30 @@ def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed
     H_FF and P_AA are principal submatrices of SPD matrices, hence SPD."""
     if not bool(fixed.any()):
         return -(q @ hessian_inverse)
+    d = q.shape[1]
     k_free, k_fixed = int((~fixed).sum(-1).max()), int(fixed.sum(-1).max())
     if k_free == 0:
         return values.clone()
     if k_free <= k_fixed:  # solve on the free set
         b = torch.where(fixed, values, torch.zeros_like(values))
-        idx, valid, block = _padded_block(hessian, ~fixed)
-        rhs = torch.where(valid, (-q - b @ hessian).gather(1, idx), torch.zeros_like(
-            q[:, :idx.shape[1]]))
-        u_free = torch.cholesky_solve(rhs.unsqueeze(-1), torch.linalg.cholesky(block)).squeeze(-1)
-        return b.scatter_add(1, idx, torch.where(valid, u_free, torch.zeros_like(u_free)))
+        idx, block = _padded_block(hessian, ~fixed)
+        k = idx.shape[1]
+        rhs = _pad(-q - b @ hessian, k).gather(1, idx)
+        u_free = _cholesky_solve(block, rhs)
+        return _pad(b, k).scatter_add(1, idx, u_free)[:, :d]
     U = -(q @ hessian_inverse)
-    idx, valid, block = _padded_block(hessian_inverse, fixed)
-    rhs = torch.where(valid, values.gather(1, idx) - U.gather(1, idx), torch.zeros_like(
-        U[:, :idx.shape[1]]))
-    lam = torch.cholesky_solve(rhs.unsqueeze(-1), torch.linalg.cholesky(block)).squeeze(-1)
-    full = torch.zeros_like(q).scatter_add(1, idx, torch.where(valid, lam, torch.zeros_like(lam)))
+    idx, block = _padded_block(hessian_inverse, fixed)
+    k = idx.shape[1]
+    rhs = _pad(values - U, k).gather(1, idx)
+    lam = _cholesky_solve(block, rhs)
+    full = _pad(torch.zeros_like(q), k).scatter_add(1, idx, lam)[:, :d]
     return torch.where(fixed, values, (full - q) @ hessian_inverse)
+
+
+def _cholesky_solve(block: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """block^-1 rhs for SPD blocks (n, k, k) and right-hand sides (n, k)."""
+    factor = torch.linalg.cholesky_ex(block).L  # SPD by construction: no error check sync
+    return torch.cholesky_solve(rhs.unsqueeze(-1), factor).squeeze(-1)
 
 
 def masked_solve(hessian: torch.Tensor, free: torch.Tensor, rhs: torch.Tensor,
