@@ -130,3 +130,22 @@ def test_an_unknown_scaling_fails_where_the_config_is_built() -> None:
     box = torch.ones(2, dtype=torch.float64)
     with pytest.raises(TkoopConfigError, match="unknown scaling 'ruiz'"):
         BoxQP(torch.eye(2, dtype=torch.float64), -box, box, scaling="ruiz")
+
+
+def test_the_polish_split_over_threads_is_the_serial_solve_bitwise() -> None:
+    """The batch of SPD blocks split over two threads gives each row exactly the serial
+    factorisation's answer, and both solve the blocks (against torch.linalg.solve)."""
+    from tkoop.control.box_qp import _cholesky_solve, _cholesky_solve_serial
+
+    g = torch.Generator().manual_seed(5)
+    root = torch.randn(300, 20, 20, generator=g, dtype=torch.float64)
+    block = root @ root.transpose(-1, -2) + torch.eye(20, dtype=torch.float64)
+    rhs = torch.randn(300, 20, generator=g, dtype=torch.float64)
+    previous = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        split = _cholesky_solve(block, rhs)
+    finally:
+        torch.set_num_threads(previous)
+    assert torch.equal(split, _cholesky_solve_serial(block, rhs))
+    torch.testing.assert_close(split, torch.linalg.solve(block, rhs), rtol=1e-9, atol=1e-9)

@@ -41,6 +41,7 @@ the share) or refuse them (``on_unconverged="raise"`` in the MPC policy).
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import torch
@@ -401,7 +402,28 @@ def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed
 
 
 def _cholesky_solve(block: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """block^-1 rhs for SPD blocks (n, k, k) and right-hand sides (n, k)."""
+    """block^-1 rhs for SPD blocks (n, k, k) and right-hand sides (n, k). torch factorises
+    a batch on the CPU one matrix after another, so the batch is split over torch's threads
+    (each matrix's result is the same bitwise, whichever thread solves it)."""
+    parts = min(torch.get_num_threads(), block.shape[0] // _ROWS_PER_THREAD)
+    if parts < 2 or block.device.type != "cpu":
+        return _cholesky_solve_serial(block, rhs)
+    chunks = zip(block.chunk(parts), rhs.chunk(parts))
+    return torch.cat(list(_thread_pool(parts).map(lambda c: _cholesky_solve_serial(*c),
+                                                   chunks)))
+
+
+_ROWS_PER_THREAD = 64  # fewer rows a thread and the split costs more than it saves
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _thread_pool(workers: int) -> ThreadPoolExecutor:
+    if workers not in _POOLS:
+        _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="box-qp")
+    return _POOLS[workers]
+
+
+def _cholesky_solve_serial(block: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
     factor = torch.linalg.cholesky_ex(block).L  # SPD by construction: no error check sync
     return torch.cholesky_solve(rhs.unsqueeze(-1), factor).squeeze(-1)
 
