@@ -19,7 +19,10 @@
 # If 1 misses and 2 holds, the run resumes to 12M and is judged once again there.
 # Result at 6M: (1) missed, 10.2 % [7.8, 13.1] fell (80M policy, rerun beside: 48.8 %);
 # (2) held, survival 0.988 [0.966, 0.996], v_x MAE 0.083 m/s. So it resumes to 12M
-# (collector.total_frames=12_000_000, from lab/checkpoints/ppo/flat-g1/start-noise/last.pt);
+# (collector.total_frames=12_000_000, from lab/checkpoints/ppo/flat-g1/start-noise/last.pt).
+# Result at 12M: (1) missed by 0.4 points, 6.4 % [4.6, 8.9] fell; (2) held, survival 0.977
+# [0.950, 0.989], v_x MAE 0.082 m/s. The rule ends here: not met. The falls left are in the
+# base height (16.7 % of the robots started > 2.5 cm low), which these resets do not move;
 # docs/diagnosis/humanoid-mpc.md, "G1's protocol".
 defaults:
   - flat-g1
