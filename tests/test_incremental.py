@@ -4,7 +4,11 @@ TrackConverge, and exact resumption after an interrupted iteration."""
 from __future__ import annotations
 
 import json
+import os
 import pathlib
+import signal
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import pytest
@@ -164,6 +168,47 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, initial, fail_on) 
                                                             else 0)
     resumed = _learner(tmp_path / "b", initial, cfg, resumed_calls).run(progress=False)
     # equal up to LAPACK's last-bit differences between calls
+    assert len(resumed) == len(reference)
+    for got, want in zip(resumed, reference):
+        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
+    a = TrajectoryDataset.load(tmp_path / "a" / "increments")
+    b = TrajectoryDataset.load(tmp_path / "b" / "increments")
+    assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
+
+
+_KILLED_RUN = """
+import pathlib, sys
+from test_incremental import Callables, IncrementalConfig, _learner
+from tkoop.data import TrajectoryDataset
+root = pathlib.Path(sys.argv[1])
+cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=3)
+_learner(root / "b", TrajectoryDataset.load(root / "d0"), cfg,
+         Callables([1.0, 2.0, 3.0, 4.0])).run(progress=False)
+"""
+
+
+@pytest.mark.parametrize("kill_at", ["train:1", "track:1", "extend:2"])
+def test_a_sigkilled_run_resumes_to_the_same_records_and_data(tmp_path, initial,
+                                                              kill_at) -> None:
+    """SIGKILLed right after T(1)'s training, after T(1)'s tracking and after appending
+    D_incre(2), each before its result was saved (``TKOOP_KILL_AT``): the resumed run
+    redoes only the unsaved step and ends with the uninterrupted run's records and data."""
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=3)
+    reference = _learner(tmp_path / "a", initial, cfg, Callables([1.0, 2.0, 3.0, 4.0])).run(
+        progress=False)
+    tests = str(pathlib.Path(__file__).parent)
+    env = {**os.environ, "TKOOP_KILL_AT": kill_at,
+           "PYTHONPATH": os.pathsep.join([tests, os.environ.get("PYTHONPATH", "")])}
+    killed = subprocess.run([sys.executable, "-c", _KILLED_RUN, str(tmp_path)], env=env,
+                            capture_output=True, text=True, timeout=300)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr[-2000:]
+    saved = sorted(p.name for p in (tmp_path / "b" / "tracking").glob("T*.pt"))
+    assert saved == {"train:1": ["T0.pt"], "track:1": ["T0.pt"],
+                     "extend:2": ["T0.pt", "T1.pt"]}[kill_at]
+    resumed_calls = Callables([1.0, 2.0, 3.0, 4.0])
+    resumed_calls.calls["track"] = len(saved)  # the trackings the killed run saved
+    resumed = _learner(tmp_path / "b", initial, cfg, resumed_calls).run(progress=False)
+    assert resumed_calls.calls["train"] == {"train:1": 3, "track:1": 2, "extend:2": 2}[kill_at]
     assert len(resumed) == len(reference)
     for got, want in zip(resumed, reference):
         assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)

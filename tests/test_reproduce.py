@@ -144,13 +144,14 @@ def test_reproduction_writes_every_table_and_figure(tmp_path, data_dir) -> None:
 
 
 def test_sigkilled_reproduction_resumes_to_the_same_result(tmp_path, data_dir) -> None:
-    """Killed inside T(0)'s training (after its first of two epochs), after training T(1),
-    after tracking T(1) and after appending D_incre(2), each time before the result was
-    saved; the resumed run equals an uninterrupted one."""
+    """Killed inside T(0)'s training (after its first of two epochs) and after tracking T(1),
+    each time before the result was saved; the resumed run equals an uninterrupted one.
+    (The other kill points of Algorithm 1's loop: tests/test_incremental.py, on a linear
+    system.)"""
     small = ("rows=[incremental]", "reference_rows=[]", "protocols=[0.0]", "train.epochs=2")
     reference = _run(tmp_path / "a", data_dir, *small)
     assert reference.returncode == 0, reference.stderr[-3000:]
-    for kill_at in ("epoch:1", "train:1", "track:1", "extend:2"):
+    for kill_at in ("epoch:1", "track:1"):
         killed = _run(tmp_path / "b", data_dir, *small, kill_at=kill_at)
         assert killed.returncode == -signal.SIGKILL, (kill_at, killed.stderr[-2000:])
         if kill_at == "epoch:1":  # T(0) stopped midway, its state kept for the resume
@@ -469,7 +470,8 @@ def test_a_multirun_over_rows_on_the_joblib_launcher_matches_one_process(
 
 def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, data_dir) -> None:
     """The reproduction with its tracking in shards of 2 references: 2 spawned workers write
-    the metrics one process writes, and the shards' stream is not the one-batch run's."""
+    the metrics one process writes; where the shards run is free on resume, the shard size
+    is not. (Shards against one batch: tests/test_sharded_tracking.py.)"""
     rows = ("rows=[dkuc]", "reference_rows=[replay]", "protocols=[0.0,1.0]",
             "tracking.push_interval_s=0.2")  # kicks within the 60 tracked steps
     shards = ("tracking_shards.references_per_shard=2", "tracking_shards.workers=2")
@@ -480,16 +482,10 @@ def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, da
         assert run.returncode == 0, run.stderr[-3000:]
         metrics[backend] = _strip(json.loads((tmp_path / backend / "metrics.json").read_text()))
     assert metrics["direct"]["rows"] == metrics["process"]["rows"]
-    run = _run(tmp_path / "one-batch", data_dir, *rows)
-    assert run.returncode == 0, run.stderr[-3000:]
-    one = _strip(json.loads((tmp_path / "one-batch" / "metrics.json").read_text()))
-    pushed = lambda m: m["rows"]["dkuc"]["tracking"]["1.0"]["E_JrPE"]
-    assert pushed(one) != pushed(metrics["direct"])  # kicks drawn per shard
-    # where the shards run is free on resume; sharding a one-batch run is refused
     run = _run(tmp_path / "direct", data_dir, *rows, *shards, "tracking_shards.backend=process")
     assert run.returncode == 0, run.stderr[-3000:]
-    run = _run(tmp_path / "one-batch", data_dir, *rows, *shards)
-    assert run.returncode != 0 and "tracking_shards.references_per_shard" in run.stderr
+    run = _run(tmp_path / "direct", data_dir, *rows)  # the same run in one batch: refused
+    assert run.returncode != 0 and "(tracking_shards differ)" in run.stderr
 
 
 def test_a_later_call_adds_rows_without_the_earlier_models(tmp_path, data_dir) -> None:
