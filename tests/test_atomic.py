@@ -38,7 +38,7 @@ def test_an_exception_midway_keeps_the_previous_file(tmp_path: pathlib.Path) -> 
 
 
 def test_sigkill_midway_keeps_the_previous_file(tmp_path: pathlib.Path) -> None:
-    """A process SIGKILLed between two writes of the new content (what a session's end did
+    """A process SIGKILLed between two writes of the new content (what a job's time limit did
     to history.csv) leaves the old content at the path; the new one appears nowhere."""
     path = tmp_path / "metadata.json"
     write_json_atomic(path, {"rows": 3})

@@ -1,6 +1,6 @@
 """Atomic file writes: a temporary file in the target's folder, fsync, then ``os.replace``.
 
-A run killed at any moment (a session's end, SIGKILL, a full disk) leaves either the
+A run killed at any moment (a job's time limit, SIGKILL, a full disk) leaves either the
 previous file or the new one at ``path``, never a half-written one; the temporary file
 (``.<name>.<random>.tmp``) is removed when the write raises. Every file a long run rewrites
 while it goes (checkpoints, ``metadata.json``, ``history.csv``, tables, learning curves)

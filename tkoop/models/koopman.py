@@ -218,8 +218,8 @@ class LocalKoopmanModel(KoopmanModel):
         self.num_clusters = num_clusters
         self.gmm = DiagonalGMM(num_clusters, state_dim)
         # every (A_k, B_k) starts as T(0)'s (A, B) at init: A's orthogonal init and B's
-        # nn.Linear init, U(+-1/sqrt(m)). (Sessions <= 26 drew B_k by kaiming_uniform_ on
-        # the (K, n, m) tensor, whose fan-in n*m gave U(+-1/sqrt(n m)), 20x smaller.)
+        # nn.Linear init, U(+-1/sqrt(m)). (Before commit 1adedba, B_k was drawn by
+        # kaiming_uniform_ on the (K, n, m) tensor: fan-in n*m, U(+-1/sqrt(n m)), 20x smaller.)
         self.A_k = nn.Parameter(torch.stack([self.A.weight.detach().clone()
                                              for _ in range(num_clusters)]))
         self.B_k = nn.Parameter(torch.stack([self.B.weight.detach().clone()
