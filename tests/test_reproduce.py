@@ -447,8 +447,9 @@ def test_mpc_learning_variant_runs_and_clips_its_own_rows(tmp_path, data_dir) ->
 def test_a_multirun_over_rows_on_the_joblib_launcher_matches_one_process(
         tmp_path, data_dir) -> None:
     """``-m`` over two row sets on ``hydra/launcher=joblib`` (two workers at once, one
-    ``out_dir``): the ablation's job waits for Algorithm 1's T(0), each chain is trained
-    once, and the merged rows and chains equal the one-process run's number for number."""
+    ``out_dir``, each writing its own rows' result files and remaking the tables from all):
+    the ablation's job waits for Algorithm 1's T(0), each chain is trained once, and the
+    merged rows and chains equal the one-process run's number for number."""
     rows = ("reference_rows=[]", "protocols=[0.0]")
     one = _run(tmp_path / "one", data_dir, "rows=[incremental,no_dim_increment,dkuc]", *rows)
     assert one.returncode == 0, one.stderr[-3000:]
@@ -560,22 +561,3 @@ def test_an_ablation_in_a_later_call_starts_from_the_same_t0(tmp_path, data_dir)
     with open(out / "iterations.csv") as handle:
         chains = [line.split(",")[0] for line in handle.read().splitlines()[1:]]
     assert chains == ["incremental"] * 3 + ["no_dim_increment"] * 3
-
-
-def test_two_calls_at_once_into_one_out_dir_keep_both_rows(tmp_path, data_dir) -> None:
-    """Rows of one seed on two cores: each call writes its own row's result file and
-    remakes the tables from both."""
-    out, common = tmp_path / "out", ("reference_rows=[]", "protocols=[0.0]")
-    env = {k: v for k, v in os.environ.items() if k != "TKOOP_KILL_AT"}
-    calls = [subprocess.Popen([sys.executable, str(ROOT / "recipes/reproduce/reproduce.py"),
-                               f"out_dir={out}", f"datasets.out_dir={data_dir}",
-                               f"hydra.run.dir={tmp_path}/hydra-{row}", *TINY, f"rows=[{row}]",
-                               *common, f"runs_dir={tmp_path}/runs-{row}"],
-                              cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True) for row in ("dkuc", "dkac")]
-    for call in calls:
-        _, err = call.communicate(timeout=900)
-        assert call.returncode == 0, err[-3000:]
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics["rows"]) == {"dkuc", "dkac"} and len(metrics["calls"]) == 2
-    assert {p.stem for p in (out / "rows").glob("*.json")} == {"dkuc", "dkac"}
