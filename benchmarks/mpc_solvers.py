@@ -4,7 +4,9 @@
     python benchmarks/mpc_solvers.py --sizes go2 --batches 1 64 --cvx-batch-cap 8
 
 Problems: random stable A (n x n), B (n x m), H = 16, Q = I, R = 1e-3 I, F = Q, boxes that
-bind on part of the inputs. The torch backend solves each batch cold (zero warm start);
+bind on part of the inputs. Both sides are timed as the median of ``--repeats`` calls
+after one warm-up call (first-call costs such as thread start-up and canonicalisation left
+out). The torch backend solves each batch cold (zero warm start);
 cvxpylayers (default solver, and solver="MOREAU" when the moreau package is installed) and
 Clarabel are timed on at most ``--cvx-batch-cap`` problems of the batch (time per QP is
 what is compared). Deviation is max |u - u_clarabel| / (u_max - u_min) on the problems
@@ -48,9 +50,22 @@ def parse_args(doc: str) -> argparse.Namespace:
     parser.add_argument("--horizon", type=int, default=16)
     parser.add_argument("--cvx-batch-cap", type=int, default=4)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="timed calls after one untimed warm-up, median reported")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     return args
+
+
+def timed(call, repeats: int):
+    """(the result, the median wall seconds of ``repeats`` calls after one warm-up call)."""
+    out = call()
+    seconds = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = call()
+        seconds.append(time.perf_counter() - start)
+    return out, float(np.median(seconds))
 
 
 def main() -> None:
@@ -65,9 +80,8 @@ def main() -> None:
             mpc = LinearMPC(A, B, nx, args.horizon, 1.0, 1e-3, 1.0, -u_lim, u_lim)
             setup = time.perf_counter() - start
             q = mpc.condensed.linear_term(z0, x_ref)
-            start = time.perf_counter()
-            sol = mpc.solver.solve(q)
-            torch_time = (time.perf_counter() - start) / batch
+            sol, seconds = timed(lambda: mpc.solver.solve(q), args.repeats)
+            torch_time = seconds / batch
             d = q.shape[1]
             flops = 2 * batch * d * d * sol.iterations  # one GEMM (multiply-add) per iteration
             row = {"size": size, "n": n, "m": m, "batch": batch, "setup_s": setup,
@@ -87,11 +101,11 @@ def main() -> None:
             for solver in solvers:
                 name = f"cvxpylayers_{solver or 'default'}"
                 layer = cvx.layer(**({"solver": solver} if solver else {}))
-                start = time.perf_counter()
-                (U,) = layer(z0[:cap], flat_ref[:cap],
-                             torch.as_tensor(q_sqrt).expand(cap, -1),
-                             torch.as_tensor(r_sqrt).expand(cap, -1))
-                row[f"{name}_s_per_qp"] = (time.perf_counter() - start) / cap
+                (U,), seconds = timed(lambda: layer(z0[:cap], flat_ref[:cap],
+                                                    torch.as_tensor(q_sqrt).expand(cap, -1),
+                                                    torch.as_tensor(r_sqrt).expand(cap, -1)),
+                                      args.repeats)
+                row[f"{name}_s_per_qp"] = seconds / cap
                 row[f"{name}_max_deviation"] = float(np.abs(U.detach().numpy() - reference).max()
                                                      / 2)
             fastest = min(v for k, v in row.items() if k.startswith("cvxpylayers")
