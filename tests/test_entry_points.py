@@ -78,3 +78,11 @@ def test_mpc_conditioning_benchmark_prints_json_last_and_every_solver_agrees() -
         assert row["solved_share"] == 1.0 and row["deviation_vs_clarabel"] < 1e-5, row
     assert rows["jacobi"]["condition_number"] < rows["plain"]["condition_number"] / 100
     assert rows["jacobi, eliminated"]["iterations"] < rows["plain"]["iterations"]
+
+
+def test_dkrl_rollout_benchmark_prints_json_last_and_both_rollouts_agree() -> None:
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "dkrl_rollout.py"),
+                          "--batch", "16", "--horizon", "3", "--repeats", "1", "--threads", "1"],
+                         check=True, capture_output=True, text=True, timeout=600).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["max_deviation"] == 0.0  # sorted slices: the masked rollout's numbers
