@@ -15,7 +15,7 @@ Backends:
 
 :func:`released_closed_form` is the authors' released controller: the unconstrained
 least-squares solution with Q = I on the state part, R = 0, F = Q, then the actions
-clamped to the reference actions' range (shared/reference/baselines.md 4c).
+clamped to the reference actions' range (docs/references.md, "The MPC's action clamp").
 """
 
 from __future__ import annotations

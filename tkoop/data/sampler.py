@@ -13,7 +13,7 @@ under-sampled next to many short D(0) rows: with 4096 D(0) trajectories of 101 s
 
 (trajectory i of L_i rows, window length l), i.e. every transition has the same weight,
 which is what the authors' loader amounts to: their D_incre is stored as 3e4 windows beside
-6e4 D(0) trajectories, each drawn with equal weight (shared/reference/baselines.md 4b).
+6e4 D(0) trajectories, each drawn with equal weight (docs/references.md, "Training data and loss").
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ State: ``"state"`` x (n', physical units), ``"reference"`` x*_{t+1..t+H} (H, n')
 cost in normalised coordinates, reward = -(x_bar_{k+1} - x_bar*_{k+1})^T diag(q) (...).
 Specs are unbatched (``batch_size=None``), as TorchRL's planners need an env that is not
 batch-locked; TorchRL 0.15's ``WorldModelEnv`` breaks on actions of more than one
-dimension (shared/reference/torchrl.md), hence this ``ModelBasedEnvBase`` subclass.
+dimension (docs/references.md, "TorchRL"), hence this ``ModelBasedEnvBase`` subclass.
 """
 
 from __future__ import annotations

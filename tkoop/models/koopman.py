@@ -206,7 +206,7 @@ class ControlAffineKoopmanModel(KoopmanModel):
 class LocalKoopmanModel(KoopmanModel):
     """DKRL: operators (A_k, B_k), k = 1..K, one per GMM cluster of x_bar (Table 5: K = 5).
 
-    Unverified (no official code exists, see shared/reference/baselines.md): the clustering
+    Unverified (no official code exists, see docs/references.md, "DKRL"): the clustering
     (diagonal GMM by EM on the normalised training states), hard assignment by the
     slice's first state, and end-to-end training of lift and operators with the k-step loss
     are our reading of "local Koopman operators".

@@ -62,7 +62,7 @@ class KoopmanKStepLoss(_SliceLoss):
     ``variant="released"`` reproduces the authors' train.py instead: per-step MSE (mean
     over batch and latent dims), weights gamma^h normalised by their sum, and an alpha term
     that compares P z_hat_{t+h} with the *previous prediction* P z_hat_{t+h-1}
-    (shared/reference/baselines.md 4b).
+    (docs/references.md, "Training data and loss").
     """
 
     def __init__(self, model: KoopmanModel, *, gamma: float = 0.99, alpha: float = 0.1,

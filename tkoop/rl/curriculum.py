@@ -1,6 +1,7 @@
 """A command curriculum for the walking policies: the velocity range starts narrow and widens
 as the policy learns to track it (legged_gym's ``update_command_curriculum``; mjlab's
-``commands_vel``), one of the sample-efficiency measures of shared/reference/locomotion.md.
+``commands_vel``), one of the sample-efficiency measures in docs/references.md, "Sample
+efficiency on CPU".
 
 The commanded v_x and v_y are drawn from ``share`` x the configured ranges (the final ones,
 ``env.command``). After each PPO iteration, when the batch's mean velocity-tracking term

@@ -1,7 +1,7 @@
 """The five robots of the paper (Table 3) as :class:`RobotSpec` entries.
 
 Gains, poses and torque limits are taken from the sources in
-``shared/reference/locomotion.md`` and cited per robot in ``gains_source``.
+``docs/references.md`` ("Locomotion settings") and cited per robot in ``gains_source``.
 eps_fail is Table 4 of the paper. Joint order is the model's qpos order (which
 is also its actuator order); note that A1 lists FR, FL, RR, RL while Go2 lists
 FL, FR, RL, RR, exactly as Menagerie does.
@@ -165,7 +165,8 @@ G1 = RobotSpec(
 )
 
 # The humanoids under IsaacLab's RL gains (implicit actuators of H1_CFG and G1_CFG in
-# isaaclab_assets, shared/reference/locomotion.md 1), the gains the paper's simulator runs.
+# isaaclab_assets, docs/references.md, "IsaacLab's velocity task"), the gains the paper's
+# simulator runs.
 # They cannot hold the standing pose on the PD alone (tests/test_env.py), so episodes start
 # from the kinematic pose and a walking policy balances them. Which gains a humanoid suite
 # uses is its PPO config's env.robot (the rule: docs/recipes/ppo.md, "Which PD gains").

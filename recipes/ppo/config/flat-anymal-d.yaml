@@ -1,5 +1,5 @@
 # PPO walking policy for Flat-ANYmal-D (Table 3). IsaacLab's ANYmal flat overrides
-# (shared/reference/locomotion.md 1): flat_orientation -5.0, torques -2.5e-5, entropy 0.005,
+# (docs/references.md, "IsaacLab's velocity task"): flat_orientation -5.0, torques -2.5e-5, entropy 0.005,
 # the base action scale 0.5. Departure: the paper's simulator drives ANYmal with an LSTM
 # actuator net; here the spec's PD (kp 80, kd 2, legged_gym's ANYmal-C gains) does, and
 # action_rate keeps Go2's weight on joint targets (-0.01 on actions / 0.25^2 scaled to 0.5).

@@ -1,5 +1,5 @@
 # PPO walking policy for Flat-Unitree-G1 (23 DoF) (Table 3), with the sample-efficiency measures of
-# shared/reference/locomotion.md sections 0 and 3 (unitree_rl_gym's G1): the actor drives
+# docs/references.md, "legged_gym and unitree_rl_gym" (unitree_rl_gym's G1): the actor drives
 # the 12 leg joints (waist and arms held by the PD at q0; the applied 23-joint target
 # vector is what the datasets record), a gait clock (period 0.8 s, legs half a period
 # apart, sin/cos in the observation) with unitree_rl_gym's contact (+0.18) and swing-height
@@ -40,7 +40,7 @@ policy:
   controlled_joints: [hip, knee, ankle]
 loss:
   symmetry:                    # IsaacLab's G1FlatSymmetryPPORunnerCfg: augmentation and a
-    augment: true              # mirror loss of 0.1 (shared/reference/locomotion.md 2)
+    augment: true              # mirror loss of 0.1 (IsaacLab's G1 symmetry runner)
     mirror_loss: 0.1
 collector:
   total_frames: 50_000_000     # locomotion.md: 50-150M for a humanoid with these measures

@@ -1,6 +1,6 @@
 # PPO walking policy for Flat-Unitree-Go2: the paper's initial data collector (Section 3.1).
 # Settings follow IsaacLab's flat velocity task and its rsl_rl PPO config
-# (shared/reference/locomotion.md), at the CPU scale measured in shared/design.md:
+# (docs/references.md, "IsaacLab's velocity task"), at a CPU scale:
 # 512 robots x 24 steps per iteration (IsaacLab: 4096 x 24), 12M steps (the prototype
 # tracked commands after 9.2M).
 env:
