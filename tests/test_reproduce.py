@@ -467,6 +467,14 @@ def test_a_multirun_over_rows_on_the_joblib_launcher_matches_one_process(
     trained = [json.loads((tmp_path / "two" / "runs" / c / "state.json").read_text())
                for c in ("incremental", "no_dim_increment", "dkuc")]
     assert [len(t["records"]) for t in trained] == [3, 3, 1]
+    # the same sweep again: every job finds its rows' results and skips them
+    files = {p: p.read_bytes() for p in (tmp_path / "two").rglob("*.json")}
+    again = _run(tmp_path / "two", data_dir, "-m", "rows=[incremental],[no_dim_increment,dkuc]",
+                 "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+                 f"hydra.sweep.dir={tmp_path}/sweep-again", *rows)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert (again.stdout + again.stderr).count("results exist in") == 2
+    assert {p: p.read_bytes() for p in files} == files  # no result, chain or state rewritten
 
 
 def test_sharded_tracking_gives_the_same_tables_on_worker_processes(tmp_path, data_dir) -> None:
