@@ -1,44 +1,42 @@
-"""DKRL's k-step rollout: rows sorted by cluster once (contiguous slices each step, what
-``LocalKoopmanModel.rollout`` does) against the former per-step boolean masks (a gather and
-a scatter per cluster and step, ``LocalKoopmanModel._step_clusters`` applied H times).
+"""DKRL's k-step rollout: ``LocalKoopmanModel.rollout`` (per-step boolean masks, a gather
+and a scatter per cluster and step) against a candidate that sorts the rows by cluster once
+and multiplies contiguous slices each step.
 
     python benchmarks/dkrl_rollout.py                     # Go2 size: n 384, K 5, batch 1024
     python benchmarks/dkrl_rollout.py --batch 256 --threads 1
 
 Forward and backward of a weighted sum of the predictions, after a warm-up; median of
 ``--repeats``. Prints JSON last: seconds of each, their ratio and the largest difference
-of the predictions.
+of the predictions. Measured on 2 idle cores at one thread the candidate is not faster
+(0.84-1.12x, median 0.90 over eight runs at batch 100; 1.0-1.08x at 1024), so the model
+keeps its masks.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 
 import torch
+from mpc_solvers import timed
 
 from tkoop.models import LocalKoopmanModel
 
 
-def masked_rollout(model: LocalKoopmanModel, z0: torch.Tensor, actions: torch.Tensor,
+def sliced_rollout(model: LocalKoopmanModel, z0: torch.Tensor, actions: torch.Tensor,
                    clusters: torch.Tensor) -> torch.Tensor:
-    z, out = z0, []
+    """The candidate: rows sorted by cluster once, contiguous slices each step, the rows
+    put back in their order at the end."""
+    order = torch.argsort(clusters, stable=True)
+    counts = torch.bincount(clusters, minlength=model.num_clusters).tolist()
+    spans = [(c, sum(counts[:c]), sum(counts[:c + 1])) for c in range(model.num_clusters)
+             if counts[c]]
+    z, u, out = z0[order], actions[order], []
     for h in range(actions.shape[1]):
-        z = model._step_clusters(z, actions[:, h], clusters)
+        z = torch.cat([z[a:b] @ model.A_k[c].T + u[a:b, h] @ model.B_k[c].T
+                       for c, a, b in spans])
         out.append(z)
-    return torch.stack(out, 1)
-
-
-def seconds(run, repeats: int) -> float:
-    run()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return torch.stack(out, 1)[torch.argsort(order)]
 
 
 def main() -> None:
@@ -66,11 +64,11 @@ def main() -> None:
         (weights * pred).sum().backward()
         return pred
 
-    sliced = lambda: model.rollout(z0, actions, x0_bar)
-    masked = lambda: masked_rollout(model, z0, actions, clusters)
+    masked = lambda: model.rollout(z0, actions, x0_bar)
+    sliced = lambda: sliced_rollout(model, z0, actions, clusters)
     deviation = float((sliced() - masked()).abs().max())
-    t_sliced = seconds(lambda: step(sliced), args.repeats)
-    t_masked = seconds(lambda: step(masked), args.repeats)
+    _, t_sliced = timed(lambda: step(sliced), args.repeats)
+    _, t_masked = timed(lambda: step(masked), args.repeats)
     print(json.dumps({"benchmark": "dkrl_rollout", "batch": args.batch, "horizon": args.horizon,
                       "clusters": args.clusters, "threads": args.threads,
                       "sliced_s": t_sliced, "masked_s": t_masked,

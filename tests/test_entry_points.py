@@ -85,4 +85,4 @@ def test_dkrl_rollout_benchmark_prints_json_last_and_both_rollouts_agree() -> No
                           "--batch", "16", "--horizon", "3", "--repeats", "1", "--threads", "1"],
                          check=True, capture_output=True, text=True, timeout=600).stdout
     result = json.loads(out.strip().splitlines()[-1])
-    assert result["max_deviation"] == 0.0  # sorted slices: the masked rollout's numbers
+    assert result["max_deviation"] == 0.0  # the sorted-slices candidate: the model's numbers

@@ -154,6 +154,17 @@ def test_ablation_switches(tmp_path, initial, data_increment, dimension_incremen
     assert (steps[0] == steps[-1]) == (not data_increment)
 
 
+def _assert_same_run(tmp_path, resumed: list, reference: list) -> None:
+    """Run b's records equal run a's (up to LAPACK's last-bit differences between calls)
+    and its D_incre rows equal a's."""
+    assert len(resumed) == len(reference)
+    for got, want in zip(resumed, reference):
+        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
+    a = TrajectoryDataset.load(tmp_path / "a" / "increments")
+    b = TrajectoryDataset.load(tmp_path / "b" / "increments")
+    assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
+
+
 @pytest.mark.parametrize("fail_on", ["train2", "track2", "train3"])
 def test_interrupted_run_resumes_to_the_same_result(tmp_path, initial, fail_on) -> None:
     cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=3)
@@ -167,13 +178,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, initial, fail_on) 
     resumed_calls.calls["track"] = broken.calls["track"] - (1 if fail_on.startswith("track")
                                                             else 0)
     resumed = _learner(tmp_path / "b", initial, cfg, resumed_calls).run(progress=False)
-    # equal up to LAPACK's last-bit differences between calls
-    assert len(resumed) == len(reference)
-    for got, want in zip(resumed, reference):
-        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
-    a = TrajectoryDataset.load(tmp_path / "a" / "increments")
-    b = TrajectoryDataset.load(tmp_path / "b" / "increments")
-    assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
+    _assert_same_run(tmp_path, resumed, reference)
 
 
 _KILLED_RUN = """
@@ -209,12 +214,7 @@ def test_a_sigkilled_run_resumes_to_the_same_records_and_data(tmp_path, initial,
     resumed_calls.calls["track"] = len(saved)  # the trackings the killed run saved
     resumed = _learner(tmp_path / "b", initial, cfg, resumed_calls).run(progress=False)
     assert resumed_calls.calls["train"] == {"train:1": 3, "track:1": 2, "extend:2": 2}[kill_at]
-    assert len(resumed) == len(reference)
-    for got, want in zip(resumed, reference):
-        assert _flat(got.to_json()) == pytest.approx(_flat(want.to_json()), rel=1e-9)
-    a = TrajectoryDataset.load(tmp_path / "a" / "increments")
-    b = TrajectoryDataset.load(tmp_path / "b" / "increments")
-    assert len(a) == len(b) and torch.equal(a.rows.get("state"), b.rows.get("state"))
+    _assert_same_run(tmp_path, resumed, reference)
 
 
 def test_patience_lets_the_loop_pass_a_dip(tmp_path, initial) -> None:

@@ -397,36 +397,3 @@ def test_training_device_is_checked_and_followed(tmp_path) -> None:
     if not torch.cuda.is_available():
         with pytest.raises(TkoopConfigError, match="no CUDA device"):
             TrainConfig(device="cuda").validate()
-
-
-def test_dkrl_rollout_on_sorted_slices_equals_the_masked_steps() -> None:
-    """DKRL's rollout (rows sorted by cluster once, contiguous slices each step) against the
-    masked one-step rule applied H times (a boolean gather and scatter per cluster and
-    step): the same predictions, and the same k-step loss and gradients, in float64."""
-    model = _fitted_local()
-    g = torch.Generator().manual_seed(4)
-    x0 = torch.randn(40, N_STATE, generator=g, dtype=torch.float64)
-    u = torch.randn(40, H, N_ACT, generator=g, dtype=torch.float64)
-    x0_bar = model.normalizer.normalize(x0)
-    clusters = model.cluster(x0_bar)
-    assert len(torch.unique(clusters)) > 1  # more than one operator in play
-
-    def masked(z0: torch.Tensor) -> torch.Tensor:
-        z, out = z0, []
-        for h in range(H):
-            z = model._step_clusters(z, u[:, h], clusters)
-            out.append(z)
-        return torch.stack(out, 1)
-
-    z0 = model.encode_normalized(x0_bar).detach().requires_grad_(True)
-    sliced = model.rollout(z0, u, x0_bar)
-    torch.testing.assert_close(sliced, masked(z0), rtol=1e-12, atol=1e-12)
-    weights = torch.randn(sliced.shape, generator=g, dtype=torch.float64)
-    grads = []
-    for pred in (model.rollout(z0, u, x0_bar), masked(z0)):
-        model.zero_grad()
-        z0.grad = None
-        (weights * pred).sum().backward()
-        grads.append((z0.grad.clone(), model.A_k.grad.clone(), model.B_k.grad.clone()))
-    for a, b in zip(*grads):
-        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)

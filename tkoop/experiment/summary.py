@@ -170,8 +170,9 @@ def summarize(folder: pathlib.Path) -> str:
                           mean_sd([m["E_JrAE"] for m in present]),
                           *((f"{ref[2]:.1f}", f"{ref[0]:.4f}", f"{ref[1]:.1f}") if ref
                             else ("", "", ""))])
-    md.append(to_markdown(frame(header, lines)))
-    write_csv(frame(header, lines), folder / "summary.csv")
+    table = frame(header, lines)
+    md.append(to_markdown(table))
+    write_csv(table, folder / "summary.csv")
     md += targets(suite, runs)
     md += ["", "## Table 2 at equal iteration counts (held-out references, plain protocol)", "",
            f"T_sur of each chain's T(j), seeds {' / '.join(map(str, seeds))} (- where a seed "
@@ -298,13 +299,14 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
         lines.append([label, *t_cells, f"{avg(t_avg, 1)} ({avg(t_paper, 1)}){over}", *e_cells,
                       f"{avg(e_avg, 4)} ({avg(e_paper, 4)}){over}"])
     seeds = {s: len(r) for s, r in suites.items()}
+    table = frame(header, lines)
     md = [f"# Table 1 over the suites present ({scale} scale)", "",
           "Plain protocol, held-out references, 200 steps. One seed: T_sur [95 % bootstrap "
           "interval over references]; several: mean ± sd over seeds. In brackets: the paper's "
           "value (Tables 6-12); the averages are over the suites listed here only (the paper's "
           "Table 1 averages seven). Seeds per suite: "
           + ", ".join(f"{s} {n}" for s, n in seeds.items()) + ".", "",
-          to_markdown(frame(header, lines))]
+          to_markdown(table)]
     md += falls_table(suites)
     md += ["", "## Targets per suite", "",
            f"Checked by `summarize.py` from each suite's `{scale}/seed*/metrics.json`; where a "
@@ -318,6 +320,6 @@ def summarize_suites(root: pathlib.Path, scale: str = "cpu") -> str:
             md += ["", why.read_text().strip()]
     text = "\n".join(md) + "\n"
     write_text_atomic(root / "summary.md", text)
-    write_csv(frame(header, lines), root / "summary.csv")
+    write_csv(table, root / "summary.csv")
     return text
 

@@ -251,18 +251,11 @@ class LocalKoopmanModel(KoopmanModel):
         if x0_bar is None:
             raise TkoopDataError("LocalKoopmanModel.rollout needs x0_bar to pick the operator")
         k = self.cluster(x0_bar)  # the operator of x_t's cluster for the whole horizon
-        # rows sorted by cluster once, so that each step multiplies contiguous slices (no
-        # per-step boolean gathers and scatters), and put back in their order at the end
-        order = torch.argsort(k, stable=True)
-        counts = torch.bincount(k, minlength=self.num_clusters).tolist()
-        spans = [(c, sum(counts[:c]), sum(counts[:c + 1])) for c in range(self.num_clusters)
-                 if counts[c]]
-        z, u, out = z0[order], actions[order], []
+        z, out = z0, []
         for h in range(actions.shape[1]):
-            z = torch.cat([z[a:b] @ self.A_k[c].T + u[a:b, h] @ self.B_k[c].T
-                           for c, a, b in spans])
+            z = self._step_clusters(z, actions[:, h], k)
             out.append(z)
-        return torch.stack(out, 1)[torch.argsort(order)]
+        return torch.stack(out, 1)
 
     def operators(self, x_bar: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(A_k, B_k) of each state's cluster: (B, n, n), (B, n, m); all K without x_bar."""
