@@ -352,3 +352,19 @@ def test_env_reset_block_puts_the_start_noise_on_every_joint() -> None:
     assert offset.shape == (64, 23)
     assert abs(offset).max() <= 0.05 + 1e-9
     assert (abs(offset) > 0.01).mean() > 0.7  # U(-0.05, 0.05): 80 % beyond 0.01
+
+
+def test_env_reset_block_puts_the_height_noise_on_the_root_alone() -> None:
+    """``env.reset.base_height_noise`` moves the root height by U(-0.05, 0.05) m and nothing
+    else of the start state; without it the start is the standing state, bit for bit."""
+    env_cfg = {"robot": "g1_isaaclab", "num_envs": 64, "seed": 3,
+               "reset": {"base_height_noise": 0.05, "base_yaw_range": 0.0}}
+    noisy, clean = make_env(env_cfg), make_env({**env_cfg, "reset": {"base_yaw_range": 0.0}})
+    noisy.reset(), clean.reset()
+    delta = noisy._phys - clean._phys
+    z = 1 + 2  # mj_state = [time, qpos, qvel]: qpos[2] is the root height
+    assert abs(delta[:, z]).max() <= 0.05 + 1e-12
+    assert (abs(delta[:, z]) > 0.01).mean() > 0.7  # U(-0.05, 0.05): 80 % beyond 0.01
+    assert (delta[:, z] < 0).any() and (delta[:, z] > 0).any()
+    others = [i for i in range(delta.shape[1]) if i != z]
+    assert abs(delta[:, others]).max() == 0.0

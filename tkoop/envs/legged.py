@@ -313,6 +313,8 @@ class LeggedEnv(EnvBase):
         if r.joint_pos_noise > 0:
             qpos[:, self.robot.qpos_adr] += self._uniform((k, self.spec.num_joints),
                                                          r.joint_pos_noise).numpy()
+        if r.base_height_noise > 0:  # below the standing height the feet start in the floor
+            qpos[:, 2] += self._uniform((k,), r.base_height_noise).numpy()
         states[:, self._qpos] = qpos
         if r.base_lin_vel_noise > 0:
             states[:, self._qvel.start:self._qvel.start + 3] = self._uniform(

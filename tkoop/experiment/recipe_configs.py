@@ -114,6 +114,7 @@ class ResetSchema:
     state."""
 
     joint_pos_noise: float = field(default=0.0, metadata=NON_NEGATIVE)  # U(+-) [rad], every joint
+    base_height_noise: float = field(default=0.0, metadata=NON_NEGATIVE)  # U(+-) [m], root z
     base_yaw_range: float = field(default=math.pi, metadata=NON_NEGATIVE)  # U(+-) [rad]
     base_lin_vel_noise: float = field(default=0.0, metadata=NON_NEGATIVE)  # U(+-) [m/s]
 
