@@ -96,21 +96,24 @@ def test_degenerate_problems_are_refused() -> None:
         condense(torch.eye(3), torch.ones(4, 2), 2, 2, 1.0, 1.0, 1.0)
 
 
-@pytest.mark.parametrize("share_fixed", [0.2, 0.8, 0.0, 1.0])
-def test_active_set_solve_equals_the_reduced_system(share_fixed: float) -> None:
-    """Both branches (solve on F when |F| <= |A|, through P = H^-1 on A otherwise) equal
-    the reduced system H_FF U_F = -(q + H b)_F solved row by row with torch.linalg.solve."""
+@pytest.mark.parametrize("row_by_row", [True, False])
+@pytest.mark.parametrize("share_fixed", [0.2, 0.8, 0.5, 0.0, 1.0])
+def test_active_set_solve_equals_the_reduced_system(share_fixed: float,
+                                                    row_by_row: bool) -> None:
+    """Both routes (solve on F when |F| <= |A|, through P = H^-1 on A otherwise), row by
+    row with LAPACK (the CPU's) and batched with padding (the accelerators'), equal the
+    reduced system H_FF U_F = -(q + H b)_F solved row by row with torch.linalg.solve."""
     from tkoop.control.box_qp import active_set_solve
 
     g = torch.Generator().manual_seed(3)
-    d, n = 12, 6
+    d, n = 12, 24 if share_fixed == 0.5 else 6  # 0.5: rows on either side of |F| = |A|
     root = torch.randn(d, d, generator=g, dtype=torch.float64)
     H = root @ root.T + 0.1 * torch.eye(d, dtype=torch.float64)
     q = torch.randn(n, d, generator=g, dtype=torch.float64)
     fixed = torch.rand(n, d, generator=g) < share_fixed
     fixed[0] = False  # rows with different counts, one with none fixed
     values = torch.randn(n, d, generator=g, dtype=torch.float64)
-    U = active_set_solve(H, torch.linalg.inv(H), fixed, values, q)
+    U = active_set_solve(H, torch.linalg.inv(H), fixed, values, q, row_by_row)
     for i in range(n):
         F, A = ~fixed[i], fixed[i]
         expected = values[i].clone()
@@ -131,21 +134,3 @@ def test_an_unknown_scaling_fails_where_the_config_is_built() -> None:
     with pytest.raises(TkoopConfigError, match="unknown scaling 'ruiz'"):
         BoxQP(torch.eye(2, dtype=torch.float64), -box, box, scaling="ruiz")
 
-
-def test_the_polish_split_over_threads_is_the_serial_solve_bitwise() -> None:
-    """The batch of SPD blocks split over two threads gives each row exactly the serial
-    factorisation's answer, and both solve the blocks (against torch.linalg.solve)."""
-    from tkoop.control.box_qp import _cholesky_solve, _cholesky_solve_serial
-
-    g = torch.Generator().manual_seed(5)
-    root = torch.randn(300, 20, 20, generator=g, dtype=torch.float64)
-    block = root @ root.transpose(-1, -2) + torch.eye(20, dtype=torch.float64)
-    rhs = torch.randn(300, 20, generator=g, dtype=torch.float64)
-    previous = torch.get_num_threads()
-    try:
-        torch.set_num_threads(2)
-        split = _cholesky_solve(block, rhs)
-    finally:
-        torch.set_num_threads(previous)
-    assert torch.equal(split, _cholesky_solve_serial(block, rhs))
-    torch.testing.assert_close(split, torch.linalg.solve(block, rhs), rtol=1e-9, atol=1e-9)

@@ -40,11 +40,13 @@ the share) or refuse them (``on_unconverged="raise"`` in the MPC policy).
 
 from __future__ import annotations
 
+import functools
 import math
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numpy as np
 import torch
+from scipy.linalg import lapack
 
 from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
 from tkoop.options import QP_SCALINGS
@@ -366,7 +368,8 @@ def _pad(x: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed: torch.Tensor,
-                     values: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+                     values: torch.Tensor, q: torch.Tensor,
+                     row_by_row: bool | None = None) -> torch.Tensor:
     """argmin 1/2 U^T H U + q^T U subject to U_A = b_A (A: ``fixed``, b: ``values``), per row,
     by a direct solve on whichever of the free set F or the active set A is smaller:
 
@@ -376,11 +379,21 @@ def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed
         \\quad\\text{or, with } P = \\mathcal H^{-1}, \\quad
         P_{AA} \\lambda = b_A + (P q)_A, \\; U = P (E_A \\lambda - q)
 
-    (the second from the KKT conditions H U + q = E_A lambda). Each row costs one Cholesky
-    solve of size min(|F|, |A|) (padded to the batch's largest) instead of an iterative solve;
-    H_FF and P_AA are principal submatrices of SPD matrices, hence SPD."""
+    (the second from the KKT conditions H U + q = E_A lambda). H_FF and P_AA are principal
+    submatrices of SPD matrices, hence SPD: one Cholesky solve a row.
+
+    ``row_by_row`` (default: on the CPU) solves each row at its own size min(|F|, |A|) with
+    LAPACK's posv; otherwise (default on accelerators) the batch is one batched Cholesky of
+    blocks padded to the batch's largest size, on the set (F or A) that is smaller for the
+    whole batch. On the CPU torch's batched Cholesky factorises one matrix after another
+    and adds a copy and a triangle-zeroing pass a matrix, so the row loop is faster there
+    (Go2 size, batch 1024: 2.5 times at 2 threads, ``benchmarks/qp_phases.py``)."""
     if not bool(fixed.any()):
         return -(q @ hessian_inverse)
+    if row_by_row is None:
+        row_by_row = q.device.type == "cpu"
+    if row_by_row:
+        return _active_set_solve_rows(hessian, hessian_inverse, fixed, values, q)
     d = q.shape[1]
     k_free, k_fixed = int((~fixed).sum(-1).max()), int(fixed.sum(-1).max())
     if k_free == 0:
@@ -401,29 +414,60 @@ def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed
     return torch.where(fixed, values, (full - q) @ hessian_inverse)
 
 
+def _active_set_solve_rows(hessian: torch.Tensor, hessian_inverse: torch.Tensor,
+                           fixed: torch.Tensor, values: torch.Tensor,
+                           q: torch.Tensor) -> torch.Tensor:
+    """:func:`active_set_solve` row by row on the CPU, each row on the smaller of its F and
+    A, unpadded. The two GEMMs (-(q + H b) and P (E_A lambda - q)) stay batched."""
+    b = torch.where(fixed, values, torch.zeros_like(values))
+    rhs_free = (-q - b @ hessian).detach().numpy()  # route F: H_FF U_F = rhs_F
+    rhs_fixed = (b + q @ hessian_inverse).detach().numpy()  # route A: P_AA lambda = (b + P q)_A
+    H, P = (m.detach().contiguous().numpy() for m in (hessian, hessian_inverse))
+    mask = fixed.numpy()
+    u_free, lam = b.clone(), torch.zeros_like(q)
+    u_free_np, lam_np = u_free.numpy(), lam.numpy()
+    on_fixed = 2 * mask.sum(-1) < mask.shape[1]  # |A| < |F|
+    posv = lapack.get_lapack_funcs("posv", (H,))
+    with _one_blas_thread():
+        _posv_rows(posv, H, P, mask, on_fixed, rhs_free, rhs_fixed, u_free_np, lam_np)
+    through_fixed = torch.where(fixed, b, (lam - q) @ hessian_inverse)
+    return torch.where(torch.from_numpy(on_fixed)[:, None], through_fixed, u_free)
+
+
+def _posv_rows(posv, H: np.ndarray, P: np.ndarray, mask: np.ndarray, on_fixed: np.ndarray,
+               rhs_free: np.ndarray, rhs_fixed: np.ndarray, u_free: np.ndarray,
+               lam: np.ndarray) -> None:
+    """Row i: posv on H_FF (into ``u_free``) or, where ``on_fixed``, on P_AA (into ``lam``)."""
+    d = mask.shape[1]
+    for i in range(mask.shape[0]):
+        idx = np.flatnonzero(mask[i] if on_fixed[i] else ~mask[i])
+        if idx.size == 0:
+            continue
+        matrix = (P if on_fixed[i] else H).ravel().take(idx[:, None] * d + idx)
+        rhs = (rhs_fixed if on_fixed[i] else rhs_free)[i, idx]
+        _, x, info = posv(matrix, rhs, lower=1)
+        if info != 0:  # a principal block of an SPD matrix: only a broken Hessian gets here
+            raise TkoopSolverError(f"the polish's reduced system is not positive definite "
+                                   f"(LAPACK posv info {info}); the MPC Hessian is not SPD")
+        (lam if on_fixed[i] else u_free)[i, idx] = x
+
+
+def _one_blas_thread():
+    """numpy's BLAS at one thread while the row loop runs: its pool, woken by a call, spins
+    on the cores torch's threads then need (measured at Go2 size, 2 threads: the ADMM
+    products after an unlimited loop ran at 52-66 GFLOP/s against 92-108)."""
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
+@functools.cache
+def _blas_controller():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
 def _cholesky_solve(block: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
-    """block^-1 rhs for SPD blocks (n, k, k) and right-hand sides (n, k). torch factorises
-    a batch on the CPU one matrix after another, so the batch is split over torch's threads
-    (each matrix's result is the same bitwise, whichever thread solves it)."""
-    parts = min(torch.get_num_threads(), block.shape[0] // _ROWS_PER_THREAD)
-    if parts < 2 or block.device.type != "cpu":
-        return _cholesky_solve_serial(block, rhs)
-    chunks = zip(block.chunk(parts), rhs.chunk(parts))
-    return torch.cat(list(_thread_pool(parts).map(lambda c: _cholesky_solve_serial(*c),
-                                                   chunks)))
-
-
-_ROWS_PER_THREAD = 64  # fewer rows a thread and the split costs more than it saves
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-
-
-def _thread_pool(workers: int) -> ThreadPoolExecutor:
-    if workers not in _POOLS:
-        _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="box-qp")
-    return _POOLS[workers]
-
-
-def _cholesky_solve_serial(block: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:
+    """block^-1 rhs for SPD blocks (n, k, k) and right-hand sides (n, k)."""
     factor = torch.linalg.cholesky_ex(block).L  # SPD by construction: no error check sync
     return torch.cholesky_solve(rhs.unsqueeze(-1), factor).squeeze(-1)
 
