@@ -86,3 +86,30 @@ def test_dkrl_rollout_benchmark_prints_json_last_and_both_rollouts_agree() -> No
                          check=True, capture_output=True, text=True, timeout=600).stdout
     result = json.loads(out.strip().splitlines()[-1])
     assert result["max_deviation"] == 0.0  # the sorted-slices candidate: the model's numbers
+
+
+def test_seed_cost_benchmark_sums_a_committed_seed_by_hand() -> None:
+    """benchmarks/seed_cost.py on the committed Flat-Go2 seed 0: each chain's cost is its
+    summary's training seconds, the stage total counts the ablations' shared T(0) once, the
+    rows' tracking seconds add up, and a run against itself has ratio 1."""
+    run = ROOT / "results" / "flat-go2" / "cpu" / "seed0"
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "seed_cost.py"), str(run),
+                          "--against", str(run)],
+                         check=True, capture_output=True, text=True, timeout=120).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    summaries = {p.stem: json.loads(p.read_text())["summary"]["train_seconds"]
+                 for p in (run / "chains").glob("*.json")}
+    assert set(result["chains_core_s"]) == set(summaries)
+    for chain, seconds in summaries.items():
+        assert abs(result["chains_core_s"][chain] - seconds) < 0.5, chain  # lines round to 0.1 s
+    ablation_t0 = json.loads((run / "chains" / "no_dim_increment.json").read_text())[
+        "iterations"][0][-1]
+    assert ablation_t0 == json.loads((run / "chains" / "no_data_increment.json").read_text())[
+        "iterations"][0][-1]  # the two ablations share one T(0)
+    training = result["stages_core_s"]["world_model_training"]
+    assert abs(training - (sum(summaries.values()) - ablation_t0)) < 1.0
+    tracking = sum(json.loads(p.read_text())["row"]["tracking_seconds"]
+                   for p in (run / "rows").glob("*.json"))
+    assert abs(result["stages_core_s"]["evaluation_tracking"] - tracking) < 1e-6
+    assert result["ratio_total"] == 1.0 and not result["threads_recorded"]
+    assert 8.5 < result["total_core_hours"] < 9.5  # the ~9 core-hours a seed on record

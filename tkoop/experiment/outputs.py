@@ -50,7 +50,7 @@ def write_outputs(cfg: DictConfig, out: pathlib.Path, suite, learners: dict, res
     them."""
     meta = run_meta(cfg, suite)
     job = {"id": f"{time.time_ns()}-{os.getpid()}", "rows": list(results),
-           "stage_seconds": stage_seconds}
+           "stage_seconds": stage_seconds, "threads": int(cfg.threads)}  # core-s = s x threads
     for row, r in results.items():
         entry = {"label": LABELS[row], "tracking": r["eval"],
                  "increment_tracking": r.get("increment"),
