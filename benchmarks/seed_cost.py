@@ -6,20 +6,21 @@ the ratio against another run of the same suite (the former code, another machin
 
 Read from a run folder (``recipes/reproduce/reproduce.py``'s ``out_dir``):
 
-- ``chains/<chain>.json``: each world model's training seconds, iteration by iteration
-  (``iterations``' last column); a chain is shared by the rows that read it (``incremental``,
-  ``incremental_t0`` and ``incremental_all`` read one chain), and a T(0) shared by chains
-  (the ablations start from Ours' T(0)) is counted once in the stage total;
+- ``chains/<chain>.json``: each iteration's seconds (``iterations``' last column: T(j)'s
+  training, and its tracking of the increment references for D_incre and TrackConverge);
+  a chain is shared by the rows that read it (``incremental``, ``incremental_t0`` and
+  ``incremental_all`` read one), and a T(0) shared by chains (the ablations start from
+  Ours' T(0)) is counted once in the stage total;
 - ``rows/<row>.json``: the row's evaluation tracking seconds (every protocol) and its call's
   ``stage_seconds`` (datasets, world_models, tracking) and ``threads``.
 
 Core-seconds are wall seconds times the call's torch threads (recorded since the field
 exists; older calls count as one thread, the CPU scale's setting: ``threads_recorded``
-says which). Within a call, ``world_models`` holds the training of its chains plus what is
-not training (Algorithm 1 tracking the increment references for D_incre and
-TrackConverge, loading models): ``algorithm_tracking``. The datasets are counted once
-(the call that collected them). Calls recorded before stage seconds existed give only
-their chains and rows (``complete: false``). Prints JSON last.
+says which). ``chains`` in the stages is Algorithm 1 and the baselines' iterations;
+``world_models_other`` what a call's world_models stage held beyond its chains' iterations
+(loading models, copying a shared T(0)). The datasets are counted once (the call that
+collected them). Calls recorded before stage seconds existed give only their chains and
+rows (``complete: false``). Prints JSON last.
 """
 
 from __future__ import annotations
@@ -66,8 +67,8 @@ def seed_cost(run: pathlib.Path) -> dict:
                  for c, lines in records["chains"].items() for key, seconds in lines}
     chains = {c: sum(trainings[key] for key, _ in lines) for c, lines in records["chains"].items()}
     rows = {row: r["seconds"] * threads[r["call"]] for row, r in records["rows"].items()}
-    stages = {"datasets": 0.0, "world_model_training": sum(trainings.values()),
-              "algorithm_tracking": 0.0, "evaluation_tracking": sum(rows.values())}
+    stages = {"datasets": 0.0, "chains": sum(trainings.values()),
+              "world_models_other": 0.0, "evaluation_tracking": sum(rows.values())}
     complete = True
     for cid, call in records["calls"].items():
         seen = call.get("stage_seconds") or {}
@@ -78,7 +79,7 @@ def seed_cost(run: pathlib.Path) -> dict:
                    if records["rows"].get(row, {}).get("chain")}
         stages["datasets"] = max(stages["datasets"], seen.get("datasets", 0.0) * threads[cid])
         in_call = {key for c in trained for key, _ in records["chains"].get(c, [])}
-        stages["algorithm_tracking"] += max(  # 0 where the call reused trained models
+        stages["world_models_other"] += max(  # 0 where the call reused trained models
             0.0, seen.get("world_models", 0.0) * threads[cid]
             - sum(trainings[key] for key in in_call))
     total = sum(stages.values())

@@ -97,7 +97,7 @@ def test_seed_cost_benchmark_sums_a_committed_seed_by_hand() -> None:
                           "--against", str(run)],
                          check=True, capture_output=True, text=True, timeout=120).stdout
     result = json.loads(out.strip().splitlines()[-1])
-    summaries = {p.stem: json.loads(p.read_text())["summary"]["train_seconds"]
+    summaries = {p.stem: json.loads(p.read_text())["summary"]["train_seconds"]  # iterations' s
                  for p in (run / "chains").glob("*.json")}
     assert set(result["chains_core_s"]) == set(summaries)
     for chain, seconds in summaries.items():
@@ -106,7 +106,7 @@ def test_seed_cost_benchmark_sums_a_committed_seed_by_hand() -> None:
         "iterations"][0][-1]
     assert ablation_t0 == json.loads((run / "chains" / "no_data_increment.json").read_text())[
         "iterations"][0][-1]  # the two ablations share one T(0)
-    training = result["stages_core_s"]["world_model_training"]
+    training = result["stages_core_s"]["chains"]
     assert abs(training - (sum(summaries.values()) - ablation_t0)) < 1.0
     tracking = sum(json.loads(p.read_text())["row"]["tracking_seconds"]
                    for p in (run / "rows").glob("*.json"))
