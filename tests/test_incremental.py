@@ -100,8 +100,8 @@ def _flat(record: dict, prefix: str = "") -> dict:
     for key, value in record.items():
         if isinstance(value, dict):
             out.update(_flat(value, f"{prefix}{key}/"))
-        elif key != "seconds":
-            out[prefix + key] = value
+        elif key not in ("seconds", "model_sha256"):  # the file's bytes follow LAPACK's
+            out[prefix + key] = value                   # last bits (checked on their own)
     return out
 
 
@@ -241,6 +241,35 @@ def test_bootstrap_shares_iterations(tmp_path, initial) -> None:
     assert [r.latent_dim for r in records] == [4, 7, 10, 13]
     assert calls.calls["train"] == 1  # only T(3) was trained
     assert records[3].dataset_steps == records[2].dataset_steps + 23
+
+
+def test_models_are_checked_against_the_sha256_their_records_hold(tmp_path, initial) -> None:
+    """Each record holds its model file's SHA-256 (hashlib over the bytes); a chain that
+    shares another's T(0) holds the same hash for a byte-equal copy; a model file replaced
+    by another run's (here T(1)'s bytes in T(0)'s place) is refused on load, by name."""
+    import hashlib
+
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=1)
+    source = _learner(tmp_path / "a", initial, cfg, Callables([10.0, 20.0]))
+    records = source.run(progress=False)
+    for r in records:
+        path = tmp_path / "a" / "models" / f"T{r.iteration}.pt"
+        assert r.model_sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+    saved = json.loads((tmp_path / "a" / "state.json").read_text())["records"]
+    assert [r["model_sha256"] for r in saved] == [r.model_sha256 for r in records]
+    assert records[0].model_sha256 != records[1].model_sha256
+    ablation = _learner(tmp_path / "b", initial, IncrementalConfig(
+        latent_dim=4, latent_increment=3, max_iterations=1, dimension_increment=False),
+        Callables([10.0]))
+    ablation.bootstrap(source, iterations=1)
+    assert ablation.records[0].model_sha256 == records[0].model_sha256
+    assert torch.equal(ablation.model(0).weight, source.model(0).weight)
+    (tmp_path / "b" / "models" / "T0.pt").write_bytes(
+        (tmp_path / "a" / "models" / "T1.pt").read_bytes())
+    with pytest.raises(TkoopDataError, match=r"T0\.pt is corrupt or was changed: its SHA-256 "
+                                             r".* not the .* state\.json recorded .*Carry a "
+                                             r"run folder whole"):
+        ablation.model(0)
 
 
 def test_a_run_stopped_after_t0_continues_to_the_same_chain(tmp_path, initial) -> None:

@@ -229,7 +229,8 @@ def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
                      "protocols=[0.0]")
     assert more_rows.returncode == 0, more_rows.stderr[-2000:]
     # a finished run whose model file is corrupt, where a call must read it (its row's
-    # result and tracking cache gone): refused by name, every other file kept
+    # result and tracking cache gone): refused by name (its SHA-256 is not its record's),
+    # every other file kept
     model = tmp_path / "runs" / "nndm" / "models" / "T0.pt"
     model.write_bytes(model.read_bytes()[:1000])
     (tmp_path / "runs" / "tracking" / "nndm-T0.pt").unlink()
@@ -237,7 +238,7 @@ def test_resuming_with_other_settings_is_refused(tmp_path, data_dir) -> None:
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file() and
               "hydra" not in p.parts and "logs" not in p.parts}
     corrupt = _run(tmp_path, data_dir, *small)
-    assert corrupt.returncode != 0 and f"checkpoint {model} is corrupt" in corrupt.stderr
+    assert corrupt.returncode != 0 and f"{model} is corrupt or was changed" in corrupt.stderr
     assert {p: p.read_bytes() for p in before} == before
 
 

@@ -115,6 +115,7 @@ class IterationRecord:
     increment_T_sur: float | None = None  # T_sur of T(j) on the increment references
     increment_tracking: dict[str, Any] | None = None  # their tracking metrics
     seconds: float = 0.0  # wall time of the iteration (training, tracking, evaluation)
+    model_sha256: str | None = None  # of models/T{j}.pt (None: a record from before the field)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -208,7 +209,9 @@ class IncrementalLearner:
             -math.inf if scores[r.iteration] is None else scores[r.iteration], -r.iteration))
 
     def model(self, iteration: int) -> nn.Module:
-        return self._load_model(self.store.load_model(iteration))
+        """T(iteration), its file checked against the SHA-256 its record holds."""
+        return self._load_model(self.store.load_model(
+            iteration, self.records[iteration].model_sha256))
 
     def bootstrap(self, other: IncrementalLearner, iterations: int = 1) -> None:
         """Starts from ``other``'s first ``iterations`` iterations (models, tracking data,
@@ -285,7 +288,8 @@ class IncrementalLearner:
         record = IterationRecord(
             iteration=j, latent_dim=n, increment_steps=inc_steps,
             dataset_steps=int(data.rows[torch.isin(data.rows.get("traj_id"), ids)].shape[0]),
-            train={k: v for k, v in summary.items() if k != "history"})
+            train={k: v for k, v in summary.items() if k != "history"},
+            model_sha256=self.store.model_sha256(j))
         if self.cfg.max_iterations > 0 and (self.track_last or j < self.cfg.max_iterations):
             metrics = self._tracking(j, model)["metrics"]
             record.increment_T_sur, record.increment_tracking = float(metrics["T_sur"]), metrics

@@ -5,7 +5,8 @@ between iterations and processes, in one run directory.
 
     <run_dir>/
       state.json           the configuration and one record per finished iteration (last)
-      models/T{j}.pt       T(j) and its training summary
+      models/T{j}.pt       T(j) and its training summary (its SHA-256 in T(j)'s record,
+                           checked whenever the chain loads it)
       models/T{j}.partial.pt   a training of T(j) stopped between epochs (then deleted)
       tracking/T{j}.pt     T(j)'s tracking of the increment references: metrics, data [N, T]
                            and the validity mask; D_incre(j+1) is made from it
@@ -29,6 +30,8 @@ from tensordict import TensorDict, TensorDictBase
 
 from tkoop.atomic import write_json_atomic
 from tkoop.data import DatasetMeta, TrajectoryDataset
+from tkoop.data.dataset import file_sha256
+from tkoop.errors import TkoopDataError
 from tkoop.rl.checkpoint import (
     load_checkpoint,
     save_checkpoint,
@@ -68,13 +71,25 @@ class ChainStore:
     def has_model(self, j: int) -> bool:
         return self.model_path(j).is_file()
 
-    def load_model(self, j: int) -> dict[str, Any]:
-        return load_checkpoint(self.model_path(j))
+    def load_model(self, j: int, sha256: str | None = None) -> dict[str, Any]:
+        """T(j)'s payload; with ``sha256`` (the record's), the file is checked against it
+        first, so a model changed or carried in from another run is refused, not used."""
+        path = self.model_path(j)
+        if sha256 is not None and (found := file_sha256(path)) != sha256:
+            raise TkoopDataError(
+                f"{path} is corrupt or was changed: its SHA-256 {found[:16]}... is not the "
+                f"{sha256[:16]}... state.json recorded when T({j}) was saved (a truncated "
+                f"copy, or a model of another run). Carry a run folder whole (state.json "
+                f"with its models), or delete {self.dir} to train the chain again")
+        return load_checkpoint(path)
 
     def save_model(self, j: int, payload: dict[str, Any]) -> None:
         """T(j)'s payload, then the partial training state goes."""
         save_checkpoint(self.model_path(j), payload)
         self.partial_model_path(j).unlink(missing_ok=True)
+
+    def model_sha256(self, j: int) -> str:
+        return file_sha256(self.model_path(j))
 
     # ------------------------------------------------------------------ tracking
     def load_tracking(self, j: int) -> dict[str, Any] | None:
