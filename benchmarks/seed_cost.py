@@ -12,7 +12,8 @@ Read from a run folder (``recipes/reproduce/reproduce.py``'s ``out_dir``):
   ``incremental_all`` read one), and a T(0) shared by chains (the ablations start from
   Ours' T(0)) is counted once in the stage total;
 - ``rows/<row>.json``: the row's evaluation tracking seconds (every protocol) and its call's
-  ``stage_seconds`` (datasets, world_models, tracking) and ``threads``.
+  ``stage_seconds`` (datasets, world_models, tracking) and ``threads``; rows that track
+  the same model share one cached tracking (``Row.tracking_key``), counted once.
 
 Core-seconds are wall seconds times the call's torch threads (recorded since the field
 exists; older calls count as one thread, the CPU scale's setting: ``threads_recorded``
@@ -29,6 +30,8 @@ import argparse
 import json
 import pathlib
 
+from tkoop.experiment.rows import ROWS
+
 
 def read_run(run: pathlib.Path) -> dict:
     """The records of one run folder: {"chains": {name: seconds}, "rows": {row: seconds},
@@ -42,17 +45,20 @@ def read_run(run: pathlib.Path) -> dict:
     rows, calls = {}, {}
     for p in sorted((run / "rows").glob("*.json")):
         record = json.loads(p.read_text())
-        rows[p.stem] = {"seconds": float(record["row"]["tracking_seconds"]),
-                        "chain": record["row"].get("chain"), "call": record["job"]["id"]}
+        row = record["row"]
+        rows[p.stem] = {"seconds": float(row["tracking_seconds"]), "chain": row.get("chain"),
+                        "call": record["job"]["id"],
+                        "tracking": ROWS[p.stem].tracking_key(p.stem,
+                                                              row.get("selected_iteration"))}
         calls[record["job"]["id"]] = record["job"]
     return {"chains": chains, "rows": rows, "calls": calls}
 
 
 def _training_key(chain: str, line: list) -> tuple:
-    """Which training an iteration's line records: a T(0) shared by chains (copied with
-    its record: the same n(0), |D(0)| and seconds) is one training, counted once."""
-    iteration, latent_dim, rows, seconds = line[1], line[2], line[3], line[-1]
-    return ("T0", latent_dim, rows, seconds) if iteration == 0 else (chain, iteration)
+    """Which training an iteration's line records: a T(0) shared by chains is copied with
+    its record, so its line equals the source's in every column but the chain's name
+    (n(0), |D(0)|, loss, T_sur, E_pre, seconds): one training, counted once."""
+    return ("T0", *line[1:]) if line[1] == 0 else (chain, line[1])
 
 
 def seed_cost(run: pathlib.Path) -> dict:
@@ -63,12 +69,15 @@ def seed_cost(run: pathlib.Path) -> dict:
     for r in records["rows"].values():
         if r["chain"]:
             chain_threads.setdefault(r["chain"], threads[r["call"]])
-    trainings = {key: seconds * chain_threads.get(c, 1)
-                 for c, lines in records["chains"].items() for key, seconds in lines}
+    trainings: dict[tuple, float] = {}
+    for c, lines in records["chains"].items():
+        for key, seconds in lines:  # a shared T(0): the most threads of the calls reading it
+            trainings[key] = max(trainings.get(key, 0.0), seconds * chain_threads.get(c, 1))
     chains = {c: sum(trainings[key] for key, _ in lines) for c, lines in records["chains"].items()}
     rows = {row: r["seconds"] * threads[r["call"]] for row, r in records["rows"].items()}
+    trackings = {r["tracking"]: rows[row] for row, r in records["rows"].items()}  # shared once
     stages = {"datasets": 0.0, "chains": sum(trainings.values()),
-              "world_models_other": 0.0, "evaluation_tracking": sum(rows.values())}
+              "world_models_other": 0.0, "evaluation_tracking": sum(trackings.values())}
     complete = True
     for cid, call in records["calls"].items():
         seen = call.get("stage_seconds") or {}

@@ -8,7 +8,7 @@ if [ ! -x "$ROOT/.venv/bin/python" ]; then
   python3 -m venv "$ROOT/.venv"
 fi
 # torch is pinned (==2.13.0) in pyproject.toml: pip takes the CPU wheel on disk.
-if ! "$ROOT/.venv/bin/python" -c "import tkoop, torchrl, mujoco, cvxpylayers, imageio_ffmpeg, pandas, tabulate, ruff, pre_commit, xdist, ray, hydra_plugins.hydra_joblib_launcher" >/dev/null 2>&1; then
+if ! "$ROOT/.venv/bin/python" -c "import tkoop, torchrl, mujoco, cvxpylayers, scipy, threadpoolctl, imageio_ffmpeg, pandas, tabulate, ruff, pre_commit, xdist, ray, hydra_plugins.hydra_joblib_launcher" >/dev/null 2>&1; then
   "$ROOT/.venv/bin/pip" install -q --upgrade pip
   "$ROOT/.venv/bin/pip" install -q "torch==2.13.0"
   "$ROOT/.venv/bin/pip" install -q -c "$ROOT/scripts/constraints.txt" -e "$ROOT[test]"

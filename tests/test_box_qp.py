@@ -134,3 +134,38 @@ def test_an_unknown_scaling_fails_where_the_config_is_built() -> None:
     with pytest.raises(TkoopConfigError, match="unknown scaling 'ruiz'"):
         BoxQP(torch.eye(2, dtype=torch.float64), -box, box, scaling="ruiz")
 
+
+def test_active_set_solve_keeps_autograd_on_the_batched_route() -> None:
+    """Inputs that require grad take the batched solve by default (its gradient is
+    autograd's, checked against central differences in float64); the LAPACK row loop,
+    which autograd cannot see through, refuses them when asked for by name."""
+    from tkoop.control.box_qp import active_set_solve
+
+    g = torch.Generator().manual_seed(4)
+    d, n = 6, 3
+    root = torch.randn(d, d, generator=g, dtype=torch.float64)
+    H = root @ root.T + 0.5 * torch.eye(d, dtype=torch.float64)
+    P = torch.linalg.inv(H)
+    fixed = torch.zeros(n, d, dtype=torch.bool)
+    fixed[:, :2] = True
+    fixed[1, 4] = True
+    values = torch.randn(n, d, generator=g, dtype=torch.float64)
+    q = torch.randn(n, d, generator=g, dtype=torch.float64, requires_grad=True)
+    weights = torch.randn(n, d, generator=g, dtype=torch.float64)
+    (grad,) = torch.autograd.grad((active_set_solve(H, P, fixed, values, q) * weights).sum(), q)
+    eps, numeric = 1e-6, torch.zeros_like(q)
+    with torch.no_grad():
+        for i in range(n):
+            for j in range(d):
+                step = torch.zeros_like(q)
+                step[i, j] = eps
+                up = (active_set_solve(H, P, fixed, values, q + step) * weights).sum()
+                down = (active_set_solve(H, P, fixed, values, q - step) * weights).sum()
+                numeric[i, j] = (up - down) / (2 * eps)
+    torch.testing.assert_close(grad, numeric, atol=1e-7, rtol=1e-6)
+    with torch.no_grad():  # no graph wanted: the row loop, the same answer
+        torch.testing.assert_close(active_set_solve(H, P, fixed, values, q, True),
+                                   active_set_solve(H, P, fixed, values, q, False))
+    with pytest.raises(TkoopConfigError, match="row_by_row=True.*outside autograd"):
+        active_set_solve(H, P, fixed, values, q, row_by_row=True)
+

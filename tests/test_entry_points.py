@@ -90,8 +90,8 @@ def test_dkrl_rollout_benchmark_prints_json_last_and_both_rollouts_agree() -> No
 
 def test_seed_cost_benchmark_sums_a_committed_seed_by_hand() -> None:
     """benchmarks/seed_cost.py on the committed Flat-Go2 seed 0: each chain's cost is its
-    summary's training seconds, the stage total counts the ablations' shared T(0) once, the
-    rows' tracking seconds add up, and a run against itself has ratio 1."""
+    summary's seconds, the stage total counts the ablations' shared T(0) once, and the
+    rows' tracking seconds add up, Ours' and its last iteration's (one model) once."""
     run = ROOT / "results" / "flat-go2" / "cpu" / "seed0"
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "seed_cost.py"), str(run),
                           "--against", str(run)],
@@ -108,8 +108,60 @@ def test_seed_cost_benchmark_sums_a_committed_seed_by_hand() -> None:
         "iterations"][0][-1]  # the two ablations share one T(0)
     training = result["stages_core_s"]["chains"]
     assert abs(training - (sum(summaries.values()) - ablation_t0)) < 1.0
-    tracking = sum(json.loads(p.read_text())["row"]["tracking_seconds"]
-                   for p in (run / "rows").glob("*.json"))
+    rows = {p.stem: json.loads(p.read_text())["row"] for p in (run / "rows").glob("*.json")}
+    assert rows["incremental"]["selected_iteration"] == 2 == rows["incremental_all"][
+        "selected_iteration"]  # one model, one cached tracking: counted once
+    assert rows["incremental"]["tracking_seconds"] == rows["incremental_all"]["tracking_seconds"]
+    tracking = sum(r["tracking_seconds"] for name, r in rows.items() if name != "incremental_all")
     assert abs(result["stages_core_s"]["evaluation_tracking"] - tracking) < 1e-6
     assert result["ratio_total"] == 1.0 and not result["threads_recorded"]
     assert 8.5 < result["total_core_hours"] < 9.5  # the ~9 core-hours a seed on record
+
+
+def _seed_cost_run(root: pathlib.Path) -> pathlib.Path:
+    """A run folder with hand-set seconds: Ours' chain and Dim.I.'s share T(0) (one line,
+    10 s); call A (2 threads) tracked Ours, its T(0) and its last iteration (the same model
+    as Ours, one cached tracking); call B (an older record: no threads, no stage seconds)
+    tracked Dim.I. and replay."""
+    (root / "chains").mkdir(parents=True)
+    (root / "rows").mkdir()
+    t0 = [0, 4, 100, 50, "1.0", "150.0", 10.0]
+    for chain, later in (("incremental", [1, 7, 150, 40, "0.9", "160.0", 20.0]),
+                         ("no_dim_increment", [1, 4, 150, 40, "0.9", "155.0", 30.0])):
+        (root / "chains" / f"{chain}.json").write_text(json.dumps(
+            {"iterations": [[chain, *t0], [chain, *later]]}))
+    call_a = {"id": "1-a", "rows": ["incremental", "incremental_t0", "incremental_all"],
+              "stage_seconds": {"datasets": 7.0, "world_models": 40.0, "tracking": 8.0},
+              "threads": 2}
+    call_b = {"id": "2-b", "rows": ["no_dim_increment", "replay"], "stage_seconds": {}}
+    for row, chain, j, seconds, call in (
+            ("incremental", "incremental", 1, 5.0, call_a),
+            ("incremental_all", "incremental", 1, 5.0, call_a),
+            ("incremental_t0", "incremental", 0, 3.0, call_a),
+            ("no_dim_increment", "no_dim_increment", 1, 4.0, call_b),
+            ("replay", None, None, 2.0, call_b)):
+        entry = {"tracking_seconds": seconds, **({"chain": chain, "selected_iteration": j}
+                                                 if chain else {})}
+        (root / "rows" / f"{row}.json").write_text(json.dumps({"job": call, "row": entry}))
+    return root
+
+
+def test_seed_cost_counts_shared_models_once_and_threads_as_cores(tmp_path) -> None:
+    """By hand: trainings T(0) 10 s x 2 threads = 20, Ours' T(1) 20 x 2 = 40, Dim.I.'s T(1)
+    30 x 1 = 30 (chains 90; Ours' chain 60, Dim.I.'s 50); evaluation tracking Ours' T(1)
+    5 x 2 once for two rows, T(0) 3 x 2, Dim.I. 4, replay 2 (22); call A's datasets 7 x 2
+    = 14 and its world_models 40 x 2 = 80 less its chain's 60 = 20 other; total 146."""
+    run = _seed_cost_run(tmp_path / "run")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "seed_cost.py"), str(run),
+                          "--against", str(run)],
+                         check=True, capture_output=True, text=True, timeout=120).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["chains_core_s"] == {"incremental": 60.0, "no_dim_increment": 50.0}
+    assert result["rows_core_s"] == {"incremental": 10.0, "incremental_all": 10.0,
+                                     "incremental_t0": 6.0, "no_dim_increment": 4.0,
+                                     "replay": 2.0}
+    assert result["stages_core_s"] == {"datasets": 14.0, "chains": 90.0,
+                                       "world_models_other": 20.0, "evaluation_tracking": 22.0}
+    assert result["total_core_s"] == 146.0 and result["ratio_total"] == 1.0
+    assert result["complete"] is False and result["threads_recorded"] is False
+

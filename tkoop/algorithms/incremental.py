@@ -276,8 +276,8 @@ class IncrementalLearner:
                    ) -> IterationRecord:
         inc_steps = len(increments) if increments is not None else 0
         data, ids = self._union(increments, inc_steps)
-        if self.store.has_model(j):
-            payload = self.store.load_model(j)
+        if self.store.has_model(j):  # saved by a process stopped before its commit: no
+            payload = self.store.load_model(j)  # record holds its hash yet
             model, summary = self._load_model(payload), payload["summary"]
         else:
             model, summary = self._train(n, data, ids, iteration=j,

@@ -40,9 +40,11 @@ the share) or refuse them (``on_unconverged="raise"`` in the MPC policy).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -50,6 +52,9 @@ from scipy.linalg import lapack
 
 from tkoop.errors import TkoopConfigError, TkoopDataError, TkoopSolverError
 from tkoop.options import QP_SCALINGS
+
+if TYPE_CHECKING:
+    import threadpoolctl
 
 SCALINGS = QP_SCALINGS
 
@@ -382,16 +387,22 @@ def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed
     (the second from the KKT conditions H U + q = E_A lambda). H_FF and P_AA are principal
     submatrices of SPD matrices, hence SPD: one Cholesky solve a row.
 
-    ``row_by_row`` (default: on the CPU) solves each row at its own size min(|F|, |A|) with
-    LAPACK's posv; otherwise (default on accelerators) the batch is one batched Cholesky of
+    ``row_by_row`` (default: on the CPU, where no input requires grad) solves each row at
+    its own size min(|F|, |A|) with LAPACK's posv, outside autograd; otherwise (default on
+    accelerators, and for inputs that require grad) the batch is one batched Cholesky of
     blocks padded to the batch's largest size, on the set (F or A) that is smaller for the
     whole batch. On the CPU torch's batched Cholesky factorises one matrix after another
     and adds a copy and a triangle-zeroing pass a matrix, so the row loop is faster there
     (Go2 size, batch 1024: 2.5 times at 2 threads, ``benchmarks/qp_phases.py``)."""
     if not bool(fixed.any()):
         return -(q @ hessian_inverse)
+    inputs = (hessian, hessian_inverse, values, q)
+    graded = torch.is_grad_enabled() and any(t.requires_grad for t in inputs)
     if row_by_row is None:
-        row_by_row = q.device.type == "cpu"
+        row_by_row = q.device.type == "cpu" and not graded
+    elif row_by_row and (graded or any(t.device.type != "cpu" for t in inputs)):
+        raise TkoopConfigError("active_set_solve(row_by_row=True) takes CPU tensors outside "
+                               "autograd; leave row_by_row=None to pick the batched solve")
     if row_by_row:
         return _active_set_solve_rows(hessian, hessian_inverse, fixed, values, q)
     d = q.shape[1]
@@ -418,26 +429,34 @@ def _active_set_solve_rows(hessian: torch.Tensor, hessian_inverse: torch.Tensor,
                            fixed: torch.Tensor, values: torch.Tensor,
                            q: torch.Tensor) -> torch.Tensor:
     """:func:`active_set_solve` row by row on the CPU, each row on the smaller of its F and
-    A, unpadded. The two GEMMs (-(q + H b) and P (E_A lambda - q)) stay batched."""
+    A, unpadded. The two GEMMs (-(q + H b) and P (E_A lambda - q)) stay batched. Outside
+    autograd (the caller's check): inputs that carry grad under ``no_grad`` are detached."""
+    hessian, hessian_inverse, values, q = (t.detach() for t in
+                                           (hessian, hessian_inverse, values, q))
     b = torch.where(fixed, values, torch.zeros_like(values))
-    rhs_free = (-q - b @ hessian).detach().numpy()  # route F: H_FF U_F = rhs_F
-    rhs_fixed = (b + q @ hessian_inverse).detach().numpy()  # route A: P_AA lambda = (b + P q)_A
-    H, P = (m.detach().contiguous().numpy() for m in (hessian, hessian_inverse))
-    mask = fixed.numpy()
+    on_fixed = 2 * fixed.sum(-1) < fixed.shape[1]  # |A| < |F|
+    zeros = torch.zeros_like(q).numpy()
+    # route F: H_FF U_F = rhs_F; route A: P_AA lambda = (b + P q)_A (each only where used)
+    rhs_free = (-q - b @ hessian).contiguous().numpy() if not bool(on_fixed.all()) else zeros
+    rhs_fixed = (b + q @ hessian_inverse).contiguous().numpy() if bool(on_fixed.any()) \
+        else zeros
+    H, P = (m.contiguous().numpy() for m in (hessian, hessian_inverse))
     u_free, lam = b.clone(), torch.zeros_like(q)
-    u_free_np, lam_np = u_free.numpy(), lam.numpy()
-    on_fixed = 2 * mask.sum(-1) < mask.shape[1]  # |A| < |F|
-    posv = lapack.get_lapack_funcs("posv", (H,))
     with _one_blas_thread():
-        _posv_rows(posv, H, P, mask, on_fixed, rhs_free, rhs_fixed, u_free_np, lam_np)
+        _posv_rows(H, P, fixed.numpy(), on_fixed.numpy(), rhs_free, rhs_fixed,
+                   u_free.numpy(), lam.numpy())
+    if not bool(on_fixed.any()):
+        return u_free
     through_fixed = torch.where(fixed, b, (lam - q) @ hessian_inverse)
-    return torch.where(torch.from_numpy(on_fixed)[:, None], through_fixed, u_free)
+    return torch.where(on_fixed[:, None], through_fixed, u_free)
 
 
-def _posv_rows(posv, H: np.ndarray, P: np.ndarray, mask: np.ndarray, on_fixed: np.ndarray,
+def _posv_rows(H: np.ndarray, P: np.ndarray, mask: np.ndarray, on_fixed: np.ndarray,
                rhs_free: np.ndarray, rhs_fixed: np.ndarray, u_free: np.ndarray,
                lam: np.ndarray) -> None:
-    """Row i: posv on H_FF (into ``u_free``) or, where ``on_fixed``, on P_AA (into ``lam``)."""
+    """Row i: posv on H_FF (into ``u_free``) or, where ``on_fixed``, on P_AA (into ``lam``);
+    the principal block is one ``take`` of the flat matrix (faster than ``np.ix_``)."""
+    posv = lapack.get_lapack_funcs("posv", (H,))
     d = mask.shape[1]
     for i in range(mask.shape[0]):
         idx = np.flatnonzero(mask[i] if on_fixed[i] else ~mask[i])
@@ -452,18 +471,19 @@ def _posv_rows(posv, H: np.ndarray, P: np.ndarray, mask: np.ndarray, on_fixed: n
         (lam if on_fixed[i] else u_free)[i, idx] = x
 
 
-def _one_blas_thread():
-    """numpy's BLAS at one thread while the row loop runs: its pool, woken by a call, spins
-    on the cores torch's threads then need (measured at Go2 size, 2 threads: the ADMM
-    products after an unlimited loop ran at 52-66 GFLOP/s against 92-108)."""
+def _one_blas_thread() -> contextlib.AbstractContextManager:
+    """Every BLAS but torch's (numpy's and scipy's OpenBLAS, which posv runs in) at one
+    thread while the row loop runs: their pools, woken by a call, spin on the cores torch's
+    threads then need (measured at Go2 size, 2 threads: the ADMM products after an
+    unlimited loop ran at 52-66 GFLOP/s against 92-108)."""
     return _blas_controller().limit(limits=1, user_api="blas")
 
 
 @functools.cache
-def _blas_controller():
-    from threadpoolctl import ThreadpoolController
+def _blas_controller() -> threadpoolctl.ThreadpoolController:
+    import threadpoolctl
 
-    return ThreadpoolController()
+    return threadpoolctl.ThreadpoolController()
 
 
 def _cholesky_solve(block: torch.Tensor, rhs: torch.Tensor) -> torch.Tensor:

@@ -120,8 +120,7 @@ def run_tracking(cfg: DictConfig, suite, learners: dict, runs: pathlib.Path) -> 
     for name in list(cfg.rows) + list(cfg.reference_rows):
         row = ROWS[name]
         j = selected_iteration(row, learners[row.chain], cfg) if row.chain else None
-        key = (f"{row.tuning_key}-" if row.tuning else "") + \
-            (f"{row.chain}-T{j}" if row.chain else name)
+        key = row.tracking_key(name, j)
         path = runs / "tracking" / f"{key}.pt"
         evaluation = row_evaluation(cfg, suite, learners, name, j, runs)
         common = {"chain": row.chain, "iteration": j,

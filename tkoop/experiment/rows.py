@@ -35,6 +35,14 @@ class Row:
             return None
         return self.tuning + ("-dagger" if self.demos == "visited" else "")
 
+    def tracking_key(self, name: str, iteration: int | None) -> str:
+        """The tracking cache's name (``runs/tracking/<key>.pt``): rows that track the same
+        model (say Ours and its last iteration, when TrackConverge picks the last) share
+        one tracking."""
+        if self.chain is None:
+            return name
+        return (f"{self.tuning_key}-" if self.tuning else "") + f"{self.chain}-T{iteration}"
+
 
 CHAINS = {"incremental": Chain("incremental"),
           "no_data_increment": Chain("incremental", data_increment=False),

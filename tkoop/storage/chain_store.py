@@ -73,9 +73,10 @@ class ChainStore:
 
     def load_model(self, j: int, sha256: str | None = None) -> dict[str, Any]:
         """T(j)'s payload; with ``sha256`` (the record's), the file is checked against it
-        first, so a model changed or carried in from another run is refused, not used."""
+        first, so a model changed or carried in from another run is refused, not used (a
+        missing file: :func:`load_checkpoint`'s error)."""
         path = self.model_path(j)
-        if sha256 is not None and (found := file_sha256(path)) != sha256:
+        if sha256 is not None and path.is_file() and (found := file_sha256(path)) != sha256:
             raise TkoopDataError(
                 f"{path} is corrupt or was changed: its SHA-256 {found[:16]}... is not the "
                 f"{sha256[:16]}... state.json recorded when T({j}) was saved (a truncated "
