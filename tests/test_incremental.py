@@ -382,3 +382,22 @@ def test_rebuilt_increments_that_disagree_with_the_records_are_refused(tmp_path,
     (tmp_path / "b" / "state.json").write_text(json.dumps(state))
     with pytest.raises(TkoopDataError, match="rebuilding increments/ gave 23 rows for T\\(1\\)"):
         _learner(tmp_path / "b", initial, cfg, Callables([1.0, 2.0, 3.0])).run(progress=False)
+
+
+def test_a_model_file_named_by_path_is_checked_against_its_chain(tmp_path, initial) -> None:
+    """ChainStore.load_model_file (a diagnosis row's ``model: incremental/models/T1.pt``)
+    reads the chain's record of T(j) and refuses a file that is not the one recorded; a
+    file outside a chain is read as it is."""
+    from tkoop.storage import ChainStore
+
+    cfg = IncrementalConfig(latent_dim=4, latent_increment=3, max_iterations=1)
+    _learner(tmp_path / "a", initial, cfg, Callables([10.0, 20.0])).run(progress=False)
+    models = tmp_path / "a" / "models"
+    payload = ChainStore.load_model_file(models / "T1.pt")
+    assert payload["latent_dim"] == 7
+    loose = tmp_path / "T1.pt"
+    loose.write_bytes((models / "T0.pt").read_bytes())
+    assert ChainStore.load_model_file(loose)["latent_dim"] == 4
+    (models / "T1.pt").write_bytes(loose.read_bytes())
+    with pytest.raises(TkoopDataError, match=r"T1\.pt is corrupt or was changed"):
+        ChainStore.load_model_file(models / "T1.pt")

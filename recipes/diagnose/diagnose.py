@@ -172,7 +172,7 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
     from tkoop.experiment.chains import runner_for
     from tkoop.methods import load_model
     from tkoop.metrics import kstep_prediction_error
-    from tkoop.rl import load_checkpoint
+    from tkoop.storage import ChainStore
     from tkoop.tracking import ppo_controller
 
     cfg = row_config(base, row)
@@ -185,7 +185,8 @@ def run_row(base: DictConfig, suite, runs: pathlib.Path, row: DictConfig, protoc
     model, epre = None, {}
     if controller is None:
         model = (retrained(base, cfg, suite, runs, row.retrain, model_path)
-                 if row.get("retrain") else load_model(load_checkpoint(runs / row.model)))
+                 if row.get("retrain")
+                 else load_model(ChainStore.load_model_file(runs / row.model)))
         if row.get("refit"):
             model = refit(model, suite, row.refit, int(base.seed))
         model.eval()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import pathlib
+import re
 import shutil
 from typing import Any
 
@@ -83,6 +84,20 @@ class ChainStore:
                 f"copy, or a model of another run). Carry a run folder whole (state.json "
                 f"with its models), or delete {self.dir} to train the chain again")
         return load_checkpoint(path)
+
+    @classmethod
+    def load_model_file(cls, path: str | pathlib.Path) -> dict[str, Any]:
+        """A model file named by its path (``<run_dir>/models/T{j}.pt``, e.g. a diagnosis
+        row's), checked against the SHA-256 its chain's ``state.json`` recorded for T(j),
+        where the chain recorded one; any other file is read as it is."""
+        path = pathlib.Path(path)
+        match = re.fullmatch(r"T(\d+)\.pt", path.name)
+        run_dir = path.parent.parent
+        if path.parent.name != "models" or match is None or not (run_dir / "state.json").is_file():
+            return load_checkpoint(path)
+        store, j = cls(run_dir), int(match[1])
+        records = store.read_state()["records"]
+        return store.load_model(j, records[j].get("model_sha256") if j < len(records) else None)
 
     def save_model(self, j: int, payload: dict[str, Any]) -> None:
         """T(j)'s payload, then the partial training state goes."""
