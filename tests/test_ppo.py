@@ -340,6 +340,32 @@ def test_the_committed_policy_stands_still_under_a_zero_command(suite: str) -> N
     assert result["yaw_rate_mae"] < 0.1, result
 
 
+def test_evaluate_starts_from_the_standing_pose_without_the_training_resets_noise(
+        tmp_path) -> None:
+    """``evaluate.py --start standing`` drops the policy's ``env.reset`` noise: the G1
+    policy with R-hat's start noise written into its config evaluates, from standing starts,
+    exactly as the same weights without it; from its own resets (the default) it starts
+    elsewhere, and each result names the reset it used."""
+    from tkoop.rl.checkpoint import save_checkpoint
+
+    evaluate = recipe_module("ppo/evaluate.py").main
+    clean = ROOT / "checkpoints" / "ppo" / "flat-g1" / "policy.pt"
+    blob = load_checkpoint(clean)
+    noisy = tmp_path / "noisy.pt"
+    config = {**blob["config"], "env": {**blob["config"]["env"], "reset": {
+        "joint_pos_noise": 0.05, "base_height_noise": 0.05}}}
+    save_checkpoint(noisy, {**blob, "config": config})
+    args = ["--num-envs", "6", "--steps", "30"]
+    base = evaluate(["--checkpoint", str(clean), *args])
+    standing = evaluate(["--checkpoint", str(noisy), "--start", "standing", *args])
+    own = evaluate(["--checkpoint", str(noisy), *args])
+    assert standing["reset"] == {} and own["reset"] == {"joint_pos_noise": 0.05,
+                                                        "base_height_noise": 0.05}
+    figures = ("survival_rate", "vx_mae", "vy_mae", "yaw_rate_mae")
+    assert [standing[k] for k in figures] == [base[k] for k in figures]
+    assert own["vx_mae"] != base["vx_mae"]
+
+
 def test_env_reset_block_puts_the_start_noise_on_every_joint() -> None:
     """``env.reset.joint_pos_noise`` reaches the env: fresh episodes start within +-0.05 rad
     of the standing pose on every joint (held ones included), and not at it."""

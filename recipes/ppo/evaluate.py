@@ -12,6 +12,10 @@ robots for the errors), so a policy can be judged against a bar beyond the noise
 misses: backward, fast).
 ``--standing``: every command zero and no heading controller, so the errors are the drift of
 a robot asked to stand (the humanoids stand under their policy, not on the PD alone).
+``--start``: ``policy`` (default) starts the robots as the policy's training env did, its
+``env.reset`` noise included; ``standing`` from the standing pose, yawed at random, without
+that noise (one start distribution for policies trained with different resets). The
+result's ``reset`` says which was used.
 """
 
 from __future__ import annotations
@@ -55,6 +59,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--seed", type=int, default=12345, help="commands and start states")
     parser.add_argument("--terrain", choices=TERRAINS, default=None,
                         help="ground to evaluate on (default: the one the policy trained on)")
+    parser.add_argument("--start", choices=("policy", "standing"), default="policy",
+                        help="start states: the policy's training resets, or the standing "
+                             "pose without their noise")
     parser.add_argument("--standing", action="store_true",
                         help="zero command for every robot (v = 0, yaw rate = 0)")
     args = parser.parse_args(argv)
@@ -70,6 +77,9 @@ def main(argv: list[str] | None = None) -> dict:
     env_cfg["max_episode_steps"] = args.steps + 1  # no time-out inside the evaluation
     if args.terrain is not None:
         env_cfg["terrain"] = args.terrain
+    if args.start == "standing":  # drop the training resets' noise, keep the yaw range
+        yaw = dict(env_cfg.get("reset") or {}).get("base_yaw_range")
+        env_cfg["reset"] = {} if yaw is None else {"base_yaw_range": yaw}
     if args.standing:
         env_cfg["command"] = {**dict(env_cfg.get("command", {})), "standing_fraction": 1.0,
                               "heading_command": False}
@@ -81,7 +91,8 @@ def main(argv: list[str] | None = None) -> dict:
     # the hash ties the figures to the file, whatever it is later renamed or moved to
     result.update(checkpoint=str(shown), checkpoint_sha256=file_sha256(path),
                   frames=blob.get("frames"), robot=env_cfg["robot"],
-                  terrain=env_cfg.get("terrain", "flat"), standing=args.standing)
+                  terrain=env_cfg.get("terrain", "flat"), standing=args.standing,
+                  reset=dict(env_cfg.get("reset") or {}))
     print(json.dumps(result))
     return result
 

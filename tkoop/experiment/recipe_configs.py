@@ -282,6 +282,7 @@ class EvaluateArgs:
     seed: int = field(default=12345, metadata=NON_NEGATIVE)
     terrain: str | None = field(default=None, metadata={"choices": TERRAINS})
     standing: bool = False
+    start: str = field(default="policy", metadata={"choices": ("policy", "standing")})
 
 
 # ---- recipes/koopman/train.py and recipes/theorem/theorem.py ------------------------------

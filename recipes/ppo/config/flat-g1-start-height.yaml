@@ -17,6 +17,14 @@
 #      <= 0.25 m/s on flat ground, 256 robots, 500 steps).
 # Both met: it becomes the suite's policy candidate for the G1 rebuild. Otherwise the
 # result is recorded and the rule ends here.
+# Result at 18M (64 min of one core; lab/checkpoints/ppo/flat-g1/start-height-18M/, policy
+# SHA-256 67c3a878221822aa...): (1) met, 5.7 % [4.0, 8.0] fell from R-hat's starts (12M:
+# 6.4 %); robots started > 2.5 cm low 11.9 % [7.3, 18.7] (12M: 16.7 %). (2) missed as the
+# rule measured it: survival 0.938 [0.901, 0.961], v_x MAE 0.107 m/s. evaluate.py started
+# each policy from its own training resets, so this figure includes the +-5 cm start
+# heights the run trained on (the 80M policy's evaluation had none); from the standing
+# pose (--start standing, added after this result, a diagnostic) it survives 1.000
+# [0.985, 1.000], v_x MAE 0.087 (the 12M policy: 0.992, 0.071). By the rule: not met.
 defaults:
   - flat-g1-start-noise
   - _self_
