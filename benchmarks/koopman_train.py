@@ -15,6 +15,7 @@ import argparse
 import json
 import tempfile
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -52,6 +53,26 @@ def plain_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, gamma: flo
     return total / horizon
 
 
+def tkoop_training(ds: TrajectoryDataset, latent: int, batch: int, horizon: int,
+                   seed: int = 0) -> tuple[KoopmanModel, Callable[[], None]]:
+    """(the model, one optimizer step of tkoop's training: a slice-replay minibatch of
+    ``batch`` windows of horizon + 1 steps, Eq. 6 by KoopmanKStepLoss, Adam at 1e-3)."""
+    torch.manual_seed(seed)
+    model = KoopmanModel(35, 12, latent)
+    loss_module = KoopmanKStepLoss(model)
+    optimizer = torch.optim.Adam(loss_module.parameters(), lr=1e-3)
+    buffer = ds.replay_buffer(horizon + 1, batch, generator=torch.Generator().manual_seed(1))
+
+    def step() -> None:
+        out = loss_module(buffer.sample())
+        total = out["loss_linear"] + out["loss_recon"]
+        optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        optimizer.step()
+
+    return model, step
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--latent", type=int, default=384)
@@ -63,15 +84,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     ds = synthetic_dataset(tempfile.mkdtemp(), 400, 101)
-    torch.manual_seed(0)
-    ours_model = KoopmanModel(35, 12, args.latent)
+    ours_model, ours_step = tkoop_training(ds, args.latent, args.batch, args.horizon)
     plain_model = KoopmanModel(35, 12, args.latent)
     plain_model.load_state_dict(ours_model.state_dict())
-    loss_module = KoopmanKStepLoss(ours_model)
-    ours_opt = torch.optim.Adam(loss_module.parameters(), lr=1e-3)
     plain_opt = torch.optim.Adam(plain_model.parameters(), lr=1e-3)
-    buffer = ds.replay_buffer(args.horizon + 1, args.batch,
-                              generator=torch.Generator().manual_seed(1))
     # the plain side: every window of H + 1 steps cut once, sampled by random index
     x_all, u_all = ds.rows["state"].reshape(400, 101, 35), ds.rows["action"].reshape(400, 101, 12)
     window = args.horizon + 1
@@ -82,11 +98,7 @@ def main() -> None:
     def ours_chunk() -> float:
         start = time.perf_counter()
         for _ in range(args.steps):
-            out = loss_module(buffer.sample())
-            total = out["loss_linear"] + out["loss_recon"]
-            ours_opt.zero_grad(set_to_none=True)
-            total.backward()
-            ours_opt.step()
+            ours_step()
         return args.steps * args.batch * args.horizon / (time.perf_counter() - start)
 
     def plain_chunk() -> float:

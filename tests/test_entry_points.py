@@ -165,3 +165,16 @@ def test_seed_cost_counts_shared_models_once_and_threads_as_cores(tmp_path) -> N
     assert result["total_core_s"] == 146.0 and result["ratio_total"] == 1.0
     assert result["complete"] is False and result["threads_recorded"] is False
 
+
+
+def test_threads_per_job_benchmark_prints_json_last() -> None:
+    """One job at 2 threads and two jobs at 1 thread both train (the same tkoop step), and
+    the ratio is their rates' quotient."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "threads_per_job.py"),
+                          "--steps", "2", "--warmup", "1", "--latent", "40", "--batch", "8"],
+                         check=True, capture_output=True, text=True, timeout=300).stdout
+    result = json.loads(out.strip().splitlines()[-1])
+    one = result["one_job_two_threads_transitions_per_s"]
+    two = result["two_jobs_one_thread_transitions_per_s"]
+    assert one > 0 and two > 0 and abs(result["ratio"] - two / one) < 1e-12
+    assert result["latent_dim"] == 40 and result["batch_slices"] == 8
