@@ -393,7 +393,8 @@ def active_set_solve(hessian: torch.Tensor, hessian_inverse: torch.Tensor, fixed
     blocks padded to the batch's largest size, on the set (F or A) that is smaller for the
     whole batch. On the CPU torch's batched Cholesky factorises one matrix after another
     and adds a copy and a triangle-zeroing pass a matrix, so the row loop is faster there
-    (Go2 size, batch 1024: 2.5 times at 2 threads, ``benchmarks/qp_phases.py``)."""
+    (Go2 size, batch 1024, 2 threads: the polish 0.16-0.21 s -> 0.066 s a solve,
+    ``benchmarks/qp_phases.py``)."""
     if not bool(fixed.any()):
         return -(q @ hessian_inverse)
     inputs = (hessian, hessian_inverse, values, q)
@@ -435,18 +436,13 @@ def _active_set_solve_rows(hessian: torch.Tensor, hessian_inverse: torch.Tensor,
                                            (hessian, hessian_inverse, values, q))
     b = torch.where(fixed, values, torch.zeros_like(values))
     on_fixed = 2 * fixed.sum(-1) < fixed.shape[1]  # |A| < |F|
-    zeros = torch.zeros_like(q).numpy()
-    # route F: H_FF U_F = rhs_F; route A: P_AA lambda = (b + P q)_A (each only where used)
-    rhs_free = (-q - b @ hessian).contiguous().numpy() if not bool(on_fixed.all()) else zeros
-    rhs_fixed = (b + q @ hessian_inverse).contiguous().numpy() if bool(on_fixed.any()) \
-        else zeros
+    rhs_free = (-q - b @ hessian).contiguous().numpy()  # route F: H_FF U_F = rhs_F
+    rhs_fixed = (b + q @ hessian_inverse).contiguous().numpy()  # A: P_AA lambda = rhs_A
     H, P = (m.contiguous().numpy() for m in (hessian, hessian_inverse))
     u_free, lam = b.clone(), torch.zeros_like(q)
     with _one_blas_thread():
         _posv_rows(H, P, fixed.numpy(), on_fixed.numpy(), rhs_free, rhs_fixed,
                    u_free.numpy(), lam.numpy())
-    if not bool(on_fixed.any()):
-        return u_free
     through_fixed = torch.where(fixed, b, (lam - q) @ hessian_inverse)
     return torch.where(on_fixed[:, None], through_fixed, u_free)
 

@@ -57,7 +57,7 @@ class ResetConfig:
     """
 
     joint_pos_noise: float = 0.0  # uniform +- [rad] around the default pose
-    base_height_noise: float = 0.0  # uniform +- [m] on the root height (R-hat's entry)
+    base_height_noise: float = 0.0  # uniform +- [m] on the root height (qpos[2])
     base_yaw_range: float = math.pi  # uniform +- [rad]
     base_lin_vel_noise: float = 0.0  # uniform +- [m/s]
     rough_spawn_clearance: float = 0.03  # [m] lift on rough ground (cells up to 0.025 m)
